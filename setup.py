@@ -34,6 +34,8 @@ setup(
             f'bhm-demo = {PACKAGE}.tools.demo:main',
             'bhm-identify = bhm_nodes.tools.identify:main',
             f'bhm-evaluate = {PACKAGE}.tools.evaluate:main',
+            f'bhm-simulate = {PACKAGE}.tools.simulate:main',
+            f'bhm-monitor = {PACKAGE}.tools.monitor:main',
         ],
     },
 )
