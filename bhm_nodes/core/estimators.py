@@ -25,12 +25,14 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from bhm_nodes.core.adaptive import ResistanceAugmentedModel, augmented_tuning
 from bhm_nodes.core.battery import FilterTuning
 from bhm_nodes.core.models import BatteryModel, SingleStateModel
 
 FloatArray = NDArray[np.float64]
 
-ESTIMATOR_NAMES = ('cc', 'ekf', 'ukf')
+ESTIMATOR_NAMES = ('cc', 'ekf', 'ukf', 'ekf_joint', 'ukf_joint')
+JOINT_SUFFIX = '_joint'
 
 
 @dataclass(frozen=True)
@@ -324,7 +326,16 @@ class UnscentedKalmanFilter(_Estimator):
 
 
 def make_estimator(name: str, model: BatteryModel, tuning: FilterTuning) -> _Estimator:
-    """Build the estimator called `name` (one of `ESTIMATOR_NAMES`)."""
+    """Build the estimator called `name` (one of `ESTIMATOR_NAMES`).
+
+    `ekf_joint` and `ukf_joint` run the filter on the model augmented with a resistance factor
+    (`bhm_nodes.core.adaptive`): SOC and the ohmic resistance are estimated together, so a
+    resistance drifting during the flight is not read as lost charge. Their `model` is the
+    augmented one (one more state, `r0_scale`).
+    """
+    if name in ('ekf' + JOINT_SUFFIX, 'ukf' + JOINT_SUFFIX):
+        return make_estimator(name.removesuffix(JOINT_SUFFIX), ResistanceAugmentedModel(model),
+                              augmented_tuning(tuning))
     if name == 'cc':
         return CoulombCounter(model, tuning)
     if name == 'ekf':

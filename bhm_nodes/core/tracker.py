@@ -142,6 +142,11 @@ class SocTracker:
         self._v_high = 1.25 * battery.v_max_v
 
     @property
+    def model(self) -> BatteryModel:
+        """The model the estimator filters: the battery's, augmented for a joint estimator."""
+        return self.estimator.model
+
+    @property
     def initialized(self) -> bool:
         """True once the first good sample has been seen."""
         return self._last is not None
@@ -165,7 +170,7 @@ class SocTracker:
         reason = self.check(sample)
         if reason:
             return Skipped(sample.t_s, reason)
-        model = self.battery.model
+        model = self.model
         est = self.estimator
         if self._last is None:
             self._mean_current = sample.current_a
@@ -202,7 +207,7 @@ class SocTracker:
 
     def _initialize(self, sample: Sample, x0: FloatArray, status: int,
                     message: str) -> SocEstimate:
-        model = self.battery.model
+        model = self.model
         self.estimator.reset(x0)
         self._last = sample
         self._nis = 0.0

@@ -99,8 +99,8 @@ class EstimatorNode(Node):
             self.soc_level.update(result.soc)
             self.soc_pub.publish(conv.soc_estimate_msg(
                 result, frame_id=self.battery_id, capacity_ah=self.battery.capacity_ah,
-                model=self.battery.model.name, estimator=self.estimator_name,
-                state_names=self.battery.model.state_names))
+                model=self.tracker.model.name, estimator=self.estimator_name,
+                state_names=self.tracker.model.state_names))
             self.state_pub.publish(conv.output_battery_state(
                 msg, result, capacity_ah=self.battery.capacity_ah))
         except Exception as err:  # a callback must never kill the spin loop

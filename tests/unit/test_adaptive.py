@@ -8,7 +8,9 @@ import pytest
 
 from bhm_nodes.core.adaptive import ResistanceAugmentedModel, augmented_tuning
 from bhm_nodes.core.battery import Battery, load_battery
-from bhm_nodes.core.estimators import ExtendedKalmanFilter, UnscentedKalmanFilter
+from bhm_nodes.core.estimators import (ESTIMATOR_NAMES, ExtendedKalmanFilter,
+                                       UnscentedKalmanFilter, make_estimator)
+from bhm_nodes.core.tracker import Sample, SocTracker, TrackerConfig
 from bhm_nodes.paths import packaged_battery_file
 
 
@@ -92,3 +94,20 @@ def test_augmented_tuning_validation(battery: Battery) -> None:
     assert t.initial_std[-1] == 0.1 and len(t.process_noise_density) == 3
     with pytest.raises(ValueError, match='scale_std > 0'):
         augmented_tuning(battery.tuning, scale_std=0.0)
+
+
+@pytest.mark.parametrize('name', ['ekf_joint', 'ukf_joint'])
+def test_joint_estimators_by_name_through_the_tracker(battery: Battery, drifting_flight: tuple,
+                                                      name: str) -> None:
+    """The node's and bhm-evaluate's path: a name, the tracker, the augmented state."""
+    assert name in ESTIMATOR_NAMES
+    current, volts, soc = drifting_flight
+    tracker = SocTracker(battery, TrackerConfig(estimator=name, initial_soc=0.9))
+    for k, (i, v) in enumerate(zip(current, volts)):
+        est = tracker.update(Sample(0.1 * k, v, i))
+    assert tracker.model.state_names == ('soc', 'up_v', 'r0_scale')
+    assert est.state.shape == (3,) and est.covariance.shape == (3, 3)
+    assert abs(est.soc - soc[-1]) < 0.005
+    assert est.state[-1] == pytest.approx(1.6, abs=0.1)
+    plain = make_estimator(name.removesuffix('_joint'), battery.model, battery.tuning)
+    assert plain.model.n_states == 2
