@@ -50,3 +50,95 @@ class LevelWithHysteresis:
         self.level = (LEVEL_CRITICAL if value < critical_line
                       else LEVEL_LOW if value < warn_line else LEVEL_NONE)
         return self.level
+
+
+RUL_STATISTICS = ('mean', 'lower')
+
+
+@dataclass(frozen=True)
+class WarningConfig:
+    """Thresholds of one battery's warnings.
+
+    RUL is compared after taking off `rul_reserve_s`, the time the aircraft still needs once it
+    decides to come back (e.g. to return home and land), so `rul.warn` and `rul.critical` are
+    margins over that reserve. `rul_statistic` says which RUL is compared: the prediction's mean,
+    or its lower bound (the cautious choice; the mean is used where a method gives no bound).
+    """
+
+    soc: Thresholds
+    rul: Thresholds
+    rul_reserve_s: float = 0.0
+    rul_statistic: str = 'lower'
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rul_reserve_s) and self.rul_reserve_s >= 0):
+            msg = f'rul_reserve_s must be finite and >= 0, got {self.rul_reserve_s}'
+            raise ValueError(msg)
+        if self.rul_statistic not in RUL_STATISTICS:
+            msg = f'rul_statistic must be one of {RUL_STATISTICS}, got {self.rul_statistic!r}'
+            raise ValueError(msg)
+
+
+class BatteryWarnings:
+    """The warning level of one battery from its SOC and its RUL, each with hysteresis.
+
+    The level is the worse of the two; `message` says which quantity set it.
+    """
+
+    def __init__(self, config: WarningConfig) -> None:
+        self.config = config
+        self._soc = LevelWithHysteresis(config.soc)
+        self._rul = LevelWithHysteresis(config.rul)
+        self.soc = math.nan
+        self.rul_margin_s = math.nan
+
+    @property
+    def soc_level(self) -> int:
+        """Level from SOC alone."""
+        return self._soc.level
+
+    @property
+    def rul_level(self) -> int:
+        """Level from RUL alone."""
+        return self._rul.level
+
+    @property
+    def level(self) -> int:
+        """The worse of the SOC and RUL levels."""
+        return max(self._soc.level, self._rul.level)
+
+    def update_soc(self, soc: float) -> int:
+        """Take an SOC estimate (fraction); return the combined level."""
+        if not math.isnan(soc):
+            self.soc = soc
+        self._soc.update(soc)
+        return self.level
+
+    def update_rul(self, rul_mean_s: float, rul_lower_s: float = math.nan) -> int:
+        """Take a RUL prediction (s); return the combined level."""
+        rul = rul_lower_s if (self.config.rul_statistic == 'lower'
+                              and math.isfinite(rul_lower_s)) else rul_mean_s
+        margin = rul - self.config.rul_reserve_s
+        if not math.isnan(margin):
+            self.rul_margin_s = margin
+        self._rul.update(margin)
+        return self.level
+
+    @property
+    def message(self) -> str:
+        """Why the level is not ok ('' when it is)."""
+        parts = []
+        if self._soc.level:
+            parts.append(f'SOC {self.soc:.1%} {LEVEL_NAMES[self._soc.level]} (below '
+                         f'{self._line(self.config.soc, self._soc.level):.0%})')
+        if self._rul.level:
+            reserve = (f' after the {self.config.rul_reserve_s:.0f} s reserve'
+                       if self.config.rul_reserve_s else '')
+            parts.append(f'RUL {self.config.rul_statistic} {self.rul_margin_s:.0f} s{reserve} '
+                         f'{LEVEL_NAMES[self._rul.level]} (below '
+                         f'{self._line(self.config.rul, self._rul.level):.0f} s)')
+        return '; '.join(parts)
+
+    @staticmethod
+    def _line(th: Thresholds, level: int) -> float:
+        return th.critical if level >= LEVEL_CRITICAL else th.warn

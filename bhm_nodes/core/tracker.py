@@ -15,12 +15,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.core.battery import Battery
-from bhm_nodes.core.estimators import make_estimator
+from bhm_nodes.core.estimators import Estimator, StepResult, make_estimator
 from bhm_nodes.core.models import BatteryModel
 
 FloatArray = NDArray[np.float64]
 
 STATUS_OK, STATUS_WARN, STATUS_ERROR = 0, 1, 2
+# A first sample above this C-rate may be a start in flight, not at rest (see SocTracker).
+IN_FLIGHT_C_RATE = 0.5
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,8 @@ class TrackerConfig:
     (time constant `divergence_tau_s`) of the normalized innovation squared, innovation^2 / S,
     exceeds `divergence_nis` (its expected value is 1 for a consistent filter); it is then
     re-initialized from the voltage and the estimate says so.
+    `hypothesis_window_s`: when the first sample is under load (no `initial_soc`), the rested
+    and the settled-polarization starts are both filtered this long and the likelier is kept.
     """
 
     estimator: str = 'ekf'
@@ -77,6 +81,7 @@ class TrackerConfig:
     max_gap_s: float = 5.0
     divergence_nis: float = 25.0
     divergence_tau_s: float = 10.0
+    hypothesis_window_s: float = 60.0
 
     def __post_init__(self) -> None:
         if self.initial_soc is not None and not 0.0 <= self.initial_soc <= 1.0:
@@ -84,6 +89,9 @@ class TrackerConfig:
             raise ValueError(msg)
         if not self.max_gap_s > 0:
             msg = f'max_gap_s must be > 0, got {self.max_gap_s}'
+            raise ValueError(msg)
+        if not self.hypothesis_window_s >= 0:
+            msg = f'hypothesis_window_s must be >= 0, got {self.hypothesis_window_s}'
             raise ValueError(msg)
         if not (self.divergence_nis > 1 and self.divergence_tau_s > 0):
             msg = (f'need divergence_nis > 1 and divergence_tau_s > 0, got '
@@ -137,6 +145,12 @@ class SocTracker:
         self._nis = 0.0
         self._mean_current = 0.0   # moving average of the current (time constant 30 s)
         self.reinitializations = 0
+        # Start under load: the rival hypothesis (polarization settled), its score and the end
+        # of the window in which the two are weighed.
+        self._rival: Estimator | None = None
+        self._scores = [0.0, 0.0]
+        self._rival_until_s = -math.inf
+        self.start_hypothesis = 'rested'
         # Voltages beyond these cannot come from this battery: wrong unit or a broken sensor.
         self._v_low = 0.5 * battery.v_eod_v
         self._v_high = 1.25 * battery.v_max_v
@@ -174,10 +188,10 @@ class SocTracker:
         est = self.estimator
         if self._last is None:
             self._mean_current = sample.current_a
-            # At the first sample the battery is taken as rested (as at take-off).
             if self.config.initial_soc is None:
                 x0 = state_from_voltage(model, sample.voltage_v, sample.current_a,
                                         settled_current_a=0.0)
+                self._start_in_flight_hypothesis(sample)
             else:
                 x0 = model.initial_state(self.config.initial_soc)
             return self._initialize(sample, x0, STATUS_OK, '')
@@ -185,6 +199,9 @@ class SocTracker:
         current = 0.5 * (sample.current_a + self._last.current_a)
         self._mean_current += (1.0 - math.exp(-dt / 30.0)) * (current - self._mean_current)
         result = est.step(dt, current, sample.voltage_v, sample.current_a)
+        if self._rival is not None:
+            result = self._weigh_hypotheses(sample, dt, current, result)
+            est = self.estimator
         self._last = sample
         status, message = STATUS_OK, ''
         if dt > self.config.max_gap_s:
@@ -194,6 +211,7 @@ class SocTracker:
             self._nis += (1.0 - math.exp(-dt / self.config.divergence_tau_s)) * (nis - self._nis)
             if self._nis > self.config.divergence_nis:
                 self.reinitializations += 1
+                self._rival = None
                 x = state_from_voltage(model, sample.voltage_v, sample.current_a,
                                        settled_current_a=self._mean_current)
                 soc0 = float(model.soc(x))
@@ -204,6 +222,42 @@ class SocTracker:
                     f'({self.reinitializations} so far)')
         return self._estimate(sample, result.voltage_pred_v, result.innovation_v,
                               result.innovation_std_v, status, message)
+
+    def _start_in_flight_hypothesis(self, sample: Sample) -> None:
+        """Under load at the first sample, also try the polarization settled under that load.
+
+        One voltage cannot tell a battery just loaded at take-off (rested polarization) from
+        one that has been under that load for minutes (an estimator restarted in flight): the
+        two differ by the polarization voltage, i.e. by up to tens of percent of SOC. Both are
+        filtered for `hypothesis_window_s` and the one whose innovations are more likely wins
+        (the rested one is followed meanwhile, and on a tie).
+        """
+        if (abs(sample.current_a) <= IN_FLIGHT_C_RATE * self.battery.capacity_ah
+                or self.config.estimator == 'cc'):
+            return
+        rival = make_estimator(self.config.estimator, self.battery.model, self.battery.tuning)
+        rival.reset(state_from_voltage(rival.model, sample.voltage_v, sample.current_a))
+        self._rival, self._scores = rival, [0.0, 0.0]
+        self._rival_until_s = sample.t_s + self.config.hypothesis_window_s
+
+    def _weigh_hypotheses(self, sample: Sample, dt: float, current: float,
+                          result: StepResult) -> StepResult:
+        """Step the rival, score both (negative log-likelihood), keep the better at the end."""
+        assert self._rival is not None
+        rival = self._rival.step(dt, current, sample.voltage_v, sample.current_a)
+        for k, r in enumerate((result, rival)):
+            if r.innovation_std_v > 0:
+                self._scores[k] += ((r.innovation_v / r.innovation_std_v) ** 2
+                                    + 2.0 * math.log(r.innovation_std_v))
+        if self._scores[1] < self._scores[0]:   # the settled hypothesis leads: follow it
+            self.estimator, self._rival = self._rival, self.estimator
+            self._scores.reverse()
+            result = rival
+            self.start_hypothesis = ('settled' if self.start_hypothesis == 'rested'
+                                     else 'rested')
+        if sample.t_s >= self._rival_until_s:
+            self._rival = None
+        return result
 
     def _initialize(self, sample: Sample, x0: FloatArray, status: int,
                     message: str) -> SocEstimate:

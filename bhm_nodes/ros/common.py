@@ -20,6 +20,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
+from bhm_nodes.core.alerts import RUL_STATISTICS, BatteryWarnings, Thresholds, WarningConfig
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.flight_plan import FlightPlanError
 from bhm_nodes.io import RecordingError
@@ -80,6 +81,35 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
             msg = f'parameter {p.name!r} ({p.description}): {err}'
             raise ConfigError(msg) from err
     return values
+
+
+# Warning thresholds, the same parameters on the estimator and the prognoser (one params file
+# with a `/**:` section sets both).
+WARNING_PARAMS = (
+    Param('soc_warn', 0.25, 'SOC below which the battery is reported low (fraction)', 0.0, 1.0),
+    Param('soc_critical', 0.15, 'SOC below which the battery is reported critical', 0.0, 1.0),
+    Param('soc_hysteresis', 0.02, 'SOC margin before a level is released', 0.0, 0.5),
+    Param('rul_reserve_s', 0.0, 'time still needed once the aircraft turns back (e.g. return '
+          'home and land), s; RUL thresholds apply to RUL minus this', 0.0, 86400.0),
+    Param('rul_warn_s', 120.0, 'RUL margin over the reserve below which a LOW warning is '
+          'raised, s', 0.0, 86400.0),
+    Param('rul_critical_s', 60.0, 'RUL margin over the reserve below which a CRITICAL warning '
+          'is raised, s', 0.0, 86400.0),
+    Param('rul_hysteresis_s', 10.0, 'RUL margin before a warning is released, s', 0.0, 3600.0),
+    Param('rul_statistic', 'lower', f'RUL compared with the thresholds, one of '
+          f'{", ".join(RUL_STATISTICS)} (lower = the lower bound: cautious)'),
+)
+
+
+def warnings_from_params(p: dict[str, Any]) -> BatteryWarnings:
+    """The battery's warning levels from the WARNING_PARAMS values; ConfigError if inconsistent."""
+    try:
+        return BatteryWarnings(WarningConfig(
+            soc=Thresholds(p['soc_warn'], p['soc_critical'], p['soc_hysteresis']),
+            rul=Thresholds(p['rul_warn_s'], p['rul_critical_s'], p['rul_hysteresis_s']),
+            rul_reserve_s=p['rul_reserve_s'], rul_statistic=p['rul_statistic']))
+    except ValueError as err:
+        raise ConfigError(f'warning thresholds: {err}') from err
 
 
 def battery_from_param(path: str) -> Battery:

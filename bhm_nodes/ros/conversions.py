@@ -108,9 +108,28 @@ def soc_estimate_from_msg(msg: SocEstimateMsg) -> SocEstimate:
         status_message=str(msg.status_message))
 
 
+def power_supply_health(warning_level: int, source_health: int) -> int:
+    """`power_supply_health` for a warning level (0 ok, 1 low, 2 critical).
+
+    A fault the battery's own driver reports (overheat, cold, over-voltage, ...) is kept. Otherwise
+    ok is GOOD, critical is DEAD (land now), and low is UNSPEC_FAILURE: BatteryState has no "low"
+    value, and a consumer that knows only standard messages must still see that the battery
+    needs attention.
+    """
+    if source_health not in (BatteryState.POWER_SUPPLY_HEALTH_UNKNOWN,
+                             BatteryState.POWER_SUPPLY_HEALTH_GOOD):
+        return source_health
+    if warning_level >= 2:
+        return BatteryState.POWER_SUPPLY_HEALTH_DEAD
+    if warning_level == 1:
+        return BatteryState.POWER_SUPPLY_HEALTH_UNSPEC_FAILURE
+    return BatteryState.POWER_SUPPLY_HEALTH_GOOD
+
+
 def output_battery_state(source: BatteryState, est: SocEstimate, *,
-                         capacity_ah: float) -> BatteryState:
-    """The input BatteryState with percentage, charge and capacity from the estimate."""
+                         capacity_ah: float, warning_level: int = 0) -> BatteryState:
+    """The input BatteryState with percentage, charge and capacity from the estimate, and the
+    health from the warning level (`power_supply_health`)."""
     msg = BatteryState()
     msg.header = source.header
     for name in ('voltage', 'temperature', 'current', 'design_capacity', 'power_supply_status',
@@ -122,6 +141,7 @@ def output_battery_state(source: BatteryState, est: SocEstimate, *,
     msg.charge = float(est.soc * capacity_ah)
     if math.isnan(msg.design_capacity):
         msg.design_capacity = float(capacity_ah)
+    msg.power_supply_health = power_supply_health(warning_level, source.power_supply_health)
     return msg
 
 

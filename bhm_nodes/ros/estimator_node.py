@@ -1,8 +1,9 @@
 """`estimator` node: SOC estimation of one battery from `battery/state`.
 
-Subscribes `battery/state` (sensor_msgs/BatteryState); publishes `bhm/soc` (bhm_msgs/SocEstimate),
-`bhm/battery_state` (the input with `percentage`, `charge`, `capacity` filled in) and
-`/diagnostics`. All the work is `bhm_nodes.core.tracker.SocTracker`, as in the offline tools.
+Subscribes `battery/state` (sensor_msgs/BatteryState) and `bhm/eod` (the prognoser's warning);
+publishes `bhm/soc` (bhm_msgs/SocEstimate), `bhm/battery_state` (the input with `percentage`,
+`charge`, `capacity` filled in and `power_supply_health` set from the warning level: the worse of
+this node's SOC level and the prognoser's RUL warning) and `/diagnostics`. All the work is `bhm_nodes.core.tracker.SocTracker`, as in the offline tools.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 
+from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES, LevelWithHysteresis
 from bhm_nodes.core.alerts import Thresholds
@@ -36,6 +38,8 @@ PARAMS = (
     Param('soc_warn', 0.25, 'SOC below which the battery is reported low (fraction)', 0.0, 1.0),
     Param('soc_critical', 0.15, 'SOC below which the battery is reported critical', 0.0, 1.0),
     Param('soc_hysteresis', 0.02, 'SOC margin before a level is released', 0.0, 0.5),
+    Param('eod_timeout_s', 60.0, "the prognoser's last warning counts for this long without a "
+          'new bhm/eod (s, wall time)', 0.1, 86400.0),
 )
 
 
@@ -65,6 +69,9 @@ class EstimatorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', INTERNAL_QOS)
         self.create_subscription(BatteryState, 'battery/state', self.on_battery_state,
                                  SENSOR_QOS)
+        self.create_subscription(EodPredictionMsg, 'bhm/eod', self.on_eod, INTERNAL_QOS)
+        self.eod_timeout_s = p['eod_timeout_s']
+        self.eod_warning = (0, '', -math.inf)   # level, message, wall time received
         self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
         self.skip_throttle = Throttle(5.0)
         self.error_throttle = Throttle(5.0)
@@ -102,12 +109,27 @@ class EstimatorNode(Node):
                 model=self.tracker.model.name, estimator=self.estimator_name,
                 state_names=self.tracker.model.state_names))
             self.state_pub.publish(conv.output_battery_state(
-                msg, result, capacity_ah=self.battery.capacity_ah))
+                msg, result, capacity_ah=self.battery.capacity_ah,
+                warning_level=self.warning_level()))
         except Exception as err:  # a callback must never kill the spin loop
             self.n_skipped += 1
             self.last_skip = f'{type(err).__name__}: {err}'
             if self.error_throttle.ready():
                 self.get_logger().error(f'sample dropped after an error: {self.last_skip}')
+
+    def on_eod(self, msg: EodPredictionMsg) -> None:
+        """Keep the prognoser's warning (it combines its RUL and SOC levels)."""
+        level = int(msg.warning) if int(msg.warning) in (0, LEVEL_LOW, LEVEL_CRITICAL) else 0
+        self.eod_warning = (level, str(msg.warning_message), time.monotonic())
+
+    def rul_warning(self) -> tuple[int, str]:
+        """The prognoser's last warning while it is fresh, else (0, '')."""
+        level, text, wall = self.eod_warning
+        return (level, text) if time.monotonic() - wall <= self.eod_timeout_s else (0, '')
+
+    def warning_level(self) -> int:
+        """The worse of this node's SOC level and the prognoser's fresh warning."""
+        return max(self.soc_level.level, self.rul_warning()[0])
 
     def publish_diagnostics(self) -> None:
         """One status for this battery: SOC level, filter health, silence."""
@@ -124,10 +146,16 @@ class EstimatorNode(Node):
                           innovation_v=f'{self.last.innovation_v:.4f}',
                           message_age_s=f'{age:.2f}',
                           soc_level=LEVEL_NAMES[self.soc_level.level])
+            rul_level, rul_text = self.rul_warning()
+            values.update(warning_level=LEVEL_NAMES[max(self.soc_level.level, rul_level)])
             if self.soc_level.level == LEVEL_CRITICAL:
                 status, message = STATUS_ERROR, f'SOC critical: {self.last.soc:.1%}'
+            elif rul_level == LEVEL_CRITICAL:
+                status, message = STATUS_ERROR, f'prognoser: {rul_text}'
             elif self.soc_level.level == LEVEL_LOW:
                 status, message = STATUS_WARN, f'SOC low: {self.last.soc:.1%}'
+            elif rul_level == LEVEL_LOW:
+                status, message = STATUS_WARN, f'prognoser: {rul_text}'
             if self.last.status != STATUS_OK and status == STATUS_OK:
                 status, message = self.last.status, self.last.status_message
             if age > self.silence_timeout_s:

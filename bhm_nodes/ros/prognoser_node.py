@@ -14,14 +14,14 @@ from rclpy.node import Node
 
 from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
-from bhm_nodes.core.alerts import (LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES, LevelWithHysteresis,
-                                   Thresholds)
+from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prediction import EodDistribution
 from bhm_nodes.core.prognostics import METHOD_NAMES, EodPrediction, Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN
 from bhm_nodes.ros import conversions as conv
-from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, Param, Throttle,
+from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, WARNING_PARAMS, Param,
+                                  Throttle, warnings_from_params,
                                   battery_from_param, declare, run_node)
 
 PARAMS = (
@@ -44,10 +44,8 @@ PARAMS = (
     Param('v_eod_v', -1.0, 'voltage cut-off (V, pack); -1 = the battery file\'s', -1.0, 1000.0),
     Param('soc_floor', -1.0, 'SOC floor (fraction); -1 = the battery file\'s', -1.0, 0.99),
     Param('battery_id', '', "battery id for frame_id and diagnostics; '' = the namespace"),
-    Param('rul_warn_s', 120.0, 'RUL below which a LOW warning is raised, s', 0.0, 86400.0),
-    Param('rul_critical_s', 60.0, 'RUL below which a CRITICAL warning is raised, s', 0.0, 86400.0),
-    Param('rul_hysteresis_s', 10.0, 'RUL margin before a warning is released, s', 0.0, 3600.0),
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
+    *WARNING_PARAMS,
 )
 
 
@@ -70,10 +68,9 @@ class PrognoserNode(Node):
                 ema_tau_s=p['ema_tau_s'],
                 v_eod_v=None if p['v_eod_v'] < 0 else p['v_eod_v'],
                 soc_floor=None if p['soc_floor'] < 0 else p['soc_floor'])
-            self.rul_level = LevelWithHysteresis(Thresholds(
-                p['rul_warn_s'], p['rul_critical_s'], p['rul_hysteresis_s']))
         except ValueError as err:
             raise ConfigError(str(err)) from err
+        self.warnings = warnings_from_params(p)
         self.prognoser = Prognoser(self.battery, self.config)
         self.battery_id = p['battery_id'] or self.get_namespace().strip('/') or 'battery'
         self.eod_pub = self.create_publisher(EodPredictionMsg, 'bhm/eod', OUTPUT_QOS)
@@ -94,18 +91,18 @@ class PrognoserNode(Node):
     def on_soc(self, msg: SocEstimateMsg) -> None:
         """One estimate in; the predictions due at its stamp out."""
         try:
-            predictions = self.prognoser.update(conv.soc_estimate_from_msg(msg))
-            for pred in predictions:
-                warning, text = 0, ''
+            estimate = conv.soc_estimate_from_msg(msg)
+            self.warnings.update_soc(estimate.soc)
+            predictions = self.prognoser.update(estimate)
+            for pred in predictions:   # the first method's RUL drives the warning
                 if pred.method == self.config.methods[0]:
-                    warning = self.rul_level.update(pred.rul_mean_s)
+                    self.warnings.update_rul(pred.rul_mean_s, pred.eod_lower_s - pred.t_s)
                     self.last, self.last_wall = pred, time.monotonic()
-                    if warning:
-                        text = (f'RUL {pred.rul_mean_s:.0f} s below the '
-                                f'{LEVEL_NAMES[warning]} threshold')
+            for pred in predictions:   # every message of this update carries the same level
                 self.eod_pub.publish(conv.eod_prediction_msg(
                     pred, frame_id=self.battery_id, v_eod_v=self.prognoser.v_eod_v,
-                    soc_floor=self.prognoser.soc_floor, warning=warning, warning_message=text))
+                    soc_floor=self.prognoser.soc_floor, warning=self.warnings.level,
+                    warning_message=self.warnings.message))
                 self.n_predictions += 1
         except Exception as err:  # a callback must never kill the spin loop
             self.last_error = f'{type(err).__name__}: {err}'
@@ -121,11 +118,13 @@ class PrognoserNode(Node):
         else:
             values.update(method=self.last.method, rul_s=f'{self.last.rul_mean_s:.1f}',
                           eod_s=f'{self.last.eod_mean_s:.1f}', criterion=self.last.criterion,
-                          rul_level=LEVEL_NAMES[self.rul_level.level])
-            if self.rul_level.level == LEVEL_CRITICAL:
-                status, message = STATUS_ERROR, f'RUL critical: {self.last.rul_mean_s:.0f} s'
-            elif self.rul_level.level == LEVEL_LOW:
-                status, message = STATUS_WARN, f'RUL low: {self.last.rul_mean_s:.0f} s'
+                          rul_lower_s=f'{self.last.eod_lower_s - self.last.t_s:.1f}',
+                          rul_level=LEVEL_NAMES[self.warnings.rul_level],
+                          warning_level=LEVEL_NAMES[self.warnings.level])
+            if self.warnings.level == LEVEL_CRITICAL:
+                status, message = STATUS_ERROR, self.warnings.message
+            elif self.warnings.level == LEVEL_LOW:
+                status, message = STATUS_WARN, self.warnings.message
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [conv.diagnostic_status(

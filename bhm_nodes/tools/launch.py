@@ -229,6 +229,17 @@ class Process:
                 pass
 
 
+def exit_text(code: int) -> str:
+    """How a process ended, from its return code (negative: killed by that signal)."""
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f'signal {-code}'
+        return f'was killed by {name} (exit code {code})'
+    return f'exited with code {code}'
+
+
 def _stop(group: list[Process], log: Any) -> None:
     for sig, wait in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 3.0),
                       (signal.SIGKILL, 2.0)):
@@ -276,20 +287,21 @@ def run(desc: Description, *, out: TextIO = sys.stdout) -> int:
                         action = 'ignore'   # a clean exit is not a crash
                     if action == 'restart' and p.restarts < p.spec.max_restarts:
                         p.restarts += 1
-                        log(f'{p.spec.name} exited with {code}: restarting '
-                            f'({p.restarts}/{p.spec.max_restarts})')
                         p.start()
+                        log(f'{p.spec.name} {exit_text(code)}: restarted as pid '
+                            f'{p.proc.pid if p.proc else "?"} '
+                            f'({p.restarts}/{p.spec.max_restarts})')
                         continue
                     if action == 'shutdown':
-                        log(f'{p.spec.name} finished with {code}: shutting down')
+                        log(f'{p.spec.name} {exit_text(code)}: shutting down')
                         status = 0 if code == 0 else 1
                         stop_requested.set()
                         break
                     if action == 'ignore':
-                        log(f'{p.spec.name} exited with {code} (ignored)')
+                        log(f'{p.spec.name} {exit_text(code)} (ignored)')
                         p.ignored_exit = True
                         continue
-                    log(f'{p.spec.name} died unexpectedly with exit code {code}')
+                    log(f'{p.spec.name} died unexpectedly: {exit_text(code)}')
                     status = 1
                     stop_requested.set()
                     break

@@ -31,7 +31,7 @@ def test_launch_runs_the_sample_graph_and_records_it(ros_env: dict[str, str],
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     out = result.stdout
     assert '[replay] ' in out and '[estimator] ' in out and '[recorder] ' in out
-    assert 'replay finished with 0: shutting down' in out
+    assert 'replay exited with code 0: shutting down' in out
     counts = topic_counts(bag)
     n = len(read_recording(sample_bag()))
     assert counts['/b1/battery/state'] == n

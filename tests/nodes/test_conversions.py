@@ -71,6 +71,19 @@ def test_output_battery_state_fills_percentage_charge_capacity() -> None:
     assert out.current == src.current and out.header.frame_id == 'pack'
 
 
+def test_power_supply_health_follows_the_warning_level() -> None:
+    src = conv.battery_state_from_sample(Sample(1.0, 22.0, 10.0), frame_id='pack')
+    health = [conv.output_battery_state(src, estimate(), capacity_ah=6.0,
+                                        warning_level=level).power_supply_health
+              for level in (0, 1, 2)]
+    assert health == [BatteryState.POWER_SUPPLY_HEALTH_GOOD,
+                      BatteryState.POWER_SUPPLY_HEALTH_UNSPEC_FAILURE,
+                      BatteryState.POWER_SUPPLY_HEALTH_DEAD]
+    src.power_supply_health = BatteryState.POWER_SUPPLY_HEALTH_OVERHEAT   # the driver's fault
+    out = conv.output_battery_state(src, estimate(), capacity_ah=6.0, warning_level=1)
+    assert out.power_supply_health == BatteryState.POWER_SUPPLY_HEALTH_OVERHEAT
+
+
 def test_eod_prediction_message_with_an_unreached_bound() -> None:
     pred = EodPrediction(t_s=100.0, method='voltage_sim_mean_power', criterion='voltage',
                          eod_mean_s=400.0, eod_median_s=400.0, eod_lower_s=350.0,

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from bhm_nodes.core.alerts import (LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NONE, LevelWithHysteresis,
-                                   Thresholds)
+from bhm_nodes.core.alerts import (LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NONE, BatteryWarnings,
+                                   LevelWithHysteresis, Thresholds, WarningConfig)
 
 
 def test_levels_rise_at_once_and_fall_only_past_the_margin() -> None:
@@ -35,3 +35,33 @@ def test_threshold_validation() -> None:
         Thresholds(warn=0.1, critical=0.2, hysteresis=0.0)
     with pytest.raises(ValueError, match='hysteresis must be >= 0'):
         Thresholds(warn=0.3, critical=0.2, hysteresis=-1.0)
+
+
+def warnings(**kw: object) -> BatteryWarnings:
+    return BatteryWarnings(WarningConfig(
+        soc=Thresholds(0.25, 0.15, 0.02), rul=Thresholds(120.0, 60.0, 10.0), **kw))
+
+
+def test_battery_level_is_the_worse_of_soc_and_rul() -> None:
+    w = warnings()
+    assert w.update_soc(0.5) == LEVEL_NONE and w.message == ''
+    assert w.update_rul(200.0, 100.0) == LEVEL_LOW          # the lower bound by default
+    assert w.rul_level == LEVEL_LOW and 'RUL lower 100 s low' in w.message
+    assert w.update_soc(0.1) == LEVEL_CRITICAL
+    assert w.message.startswith('SOC 10.0% critical (below 15%)')
+    assert w.update_rul(500.0, 400.0) == LEVEL_CRITICAL      # SOC still critical
+    assert w.rul_level == LEVEL_NONE
+
+
+def test_rul_reserve_and_statistic() -> None:
+    w = warnings(rul_reserve_s=300.0, rul_statistic='mean')
+    assert w.update_rul(400.0, 10.0) == LEVEL_LOW            # 100 s left after the reserve
+    assert 'after the 300 s reserve' in w.message
+    assert w.update_rul(350.0, math.nan) == LEVEL_CRITICAL
+    w = warnings()
+    assert w.update_rul(100.0, math.nan) == LEVEL_LOW         # no bound: the mean is used
+    assert w.update_rul(math.nan, math.nan) == LEVEL_LOW      # NaN keeps the level
+    with pytest.raises(ValueError, match='rul_statistic'):
+        warnings(rul_statistic='median')
+    with pytest.raises(ValueError, match='rul_reserve_s'):
+        warnings(rul_reserve_s=-1.0)

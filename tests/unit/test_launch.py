@@ -76,7 +76,7 @@ def test_graph_ends_with_the_shutdown_node_and_logs_are_prefixed(tmp_path: Path)
     assert run(desc, out=out) == 0
     text = out.getvalue()
     assert '[short] hello' in text and '[long] waiting' in text
-    assert 'short finished with 0: shutting down' in text
+    assert 'short exited with code 0: shutting down' in text
     assert stopped.read_text() == 'ok'   # the other node got SIGINT and stopped cleanly
 
 
@@ -87,7 +87,7 @@ def test_a_node_dying_fails_the_graph(tmp_path: Path) -> None:
                                          {'name': 'forever', 'executable': forever}]})
     out = io.StringIO()
     assert run(desc, out=out) == 1
-    assert 'crash died unexpectedly with exit code 3' in out.getvalue()
+    assert 'crash died unexpectedly: exited with code 3' in out.getvalue()
 
 
 def test_a_node_killed_is_reported_and_restarted_when_asked(tmp_path: Path) -> None:
@@ -103,7 +103,7 @@ def test_a_node_killed_is_reported_and_restarted_when_asked(tmp_path: Path) -> N
     out = io.StringIO()
     assert run(desc, out=out) == 0
     text = out.getvalue()
-    assert text.count('flaky exited with -9: restarting') == 2
+    assert text.count('flaky was killed by SIGKILL (exit code -9): restarted as pid') == 2
     assert counter.read_text() == '3'
 
 

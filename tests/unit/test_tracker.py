@@ -121,3 +121,34 @@ def test_no_false_divergence_on_a_consistent_flight(battery: Battery, name: str)
         x = model.step(x, i, 0.1)
         tracker.update(Sample(0.1 * k, float(model.voltage(x, i)) + rng.normal(0, 0.03), i))
     assert tracker.reinitializations == 0
+
+
+def loaded_flight(battery: Battery, start_s: float,
+                  end_s: float) -> tuple[list[Sample], float]:
+    """10 Hz samples from `start_s` of a 15-25 A flight from SOC 0.95 at rest; the end SOC."""
+    model, rng = battery.model, np.random.default_rng(5)
+    n = int(end_s / 0.1)
+    current = np.repeat(rng.uniform(15.0, 25.0, n // 50 + 1), 50)[:n]
+    x = model.initial_state(0.95)
+    samples = []
+    for k, i in enumerate(current):
+        x = model.step(x, i, 0.1)
+        if 0.1 * k >= start_s:
+            v = float(model.voltage(x, i)) + rng.normal(0.0, 0.01)
+            samples.append(Sample(0.1 * k, v, float(i)))
+    return samples, float(model.soc(x))
+
+
+@pytest.mark.parametrize(('start_s', 'hypothesis'), [(0.0, 'rested'), (300.0, 'settled')])
+def test_start_under_load_takes_the_likelier_polarization(battery: Battery, start_s: float,
+                                                          hypothesis: str) -> None:
+    """Take-off under load (rested) and a restart in flight (settled) are told apart."""
+    samples, true_soc = loaded_flight(battery, start_s, start_s + 120.0)
+    tracker = SocTracker(battery, TrackerConfig(estimator='ekf'))
+    first = tracker.update(samples[0])
+    for s in samples[1:]:
+        est = tracker.update(s)
+    assert tracker.start_hypothesis == hypothesis
+    assert est.soc == pytest.approx(true_soc, abs=0.01)
+    if hypothesis == 'settled':   # the rested start alone would be far off
+        assert abs(first.soc - est.soc) > 0.05
