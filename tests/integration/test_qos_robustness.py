@@ -1,0 +1,161 @@
+"""QoS, late joiners, gaps, drop-outs and warnings, with real node processes.
+
+The probe in the test process plays the battery driver: it publishes BatteryState itself, with
+best-effort QoS (as MAVROS does) or reliable QoS, so the estimator's subscription is tested
+against both kinds of publisher.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from bhm_msgs.msg import EodPrediction, SocEstimate
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import BatteryState
+
+from bhm_nodes.core.tracker import Sample
+from bhm_nodes.io import read_recording
+from bhm_nodes.paths import sample_bag
+from bhm_nodes.ros import conversions as conv
+
+from .conftest import Graph, Probe
+
+# 6S pack at mid charge, 15 A: a plausible sample of the default battery.
+VOLTAGE_V, CURRENT_A = 22.5, 15.0
+
+
+def publisher(probe: Probe, reliability: ReliabilityPolicy):
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=reliability,
+                     durability=DurabilityPolicy.VOLATILE)
+    return probe.node.create_publisher(BatteryState, '/b1/battery/state', qos)
+
+
+def publish(pub, t0_s: float, n: int, *, dt_s: float = 0.05, wall_period_s: float = 0.01) -> float:
+    """Publish `n` samples with stamps from `t0_s`; return the last stamp."""
+    t = t0_s
+    for k in range(n):
+        t = t0_s + k * dt_s
+        pub.publish(conv.battery_state_from_sample(Sample(t, VOLTAGE_V, CURRENT_A), frame_id='b1'))
+        time.sleep(wall_period_s)
+    return t
+
+
+def wait_matched(probe: Probe, pub, timeout_s: float = 20.0) -> None:
+    assert probe.wait_for(lambda: pub.get_subscription_count() >= 1, timeout_s), \
+        'the estimator never subscribed'
+
+
+def wait_for_estimate_at(probe: Probe, t_s: float, timeout_s: float = 20.0) -> SocEstimate:
+    """The estimate stamped `t_s` (discovery may lose the first few, never the later ones)."""
+    def find() -> SocEstimate | None:
+        for m in reversed(probe.get('/b1/bhm/soc')):
+            if abs(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec - t_s) < 1e-6:
+                return m
+        return None
+    assert probe.wait_for(lambda: find() is not None, timeout_s), f'no estimate at {t_s} s'
+    found = find()
+    assert found is not None
+    return found
+
+
+def estimator_statuses(probe: Probe) -> list[DiagnosticStatus]:
+    return [s for a in probe.get('/diagnostics') for s in a.status
+            if s.name == 'bhm/b1/estimator']
+
+
+@pytest.mark.parametrize('reliability', [ReliabilityPolicy.BEST_EFFORT,
+                                         ReliabilityPolicy.RELIABLE])
+def test_estimator_takes_either_publisher_and_a_late_subscriber_gets_the_latest(
+        graph: Graph, probe: Probe, reliability: ReliabilityPolicy) -> None:
+    probe.subscribe('/b1/bhm/soc', SocEstimate)
+    graph.start('estimator', 'estimator', {'initial_soc': 0.6})
+    pub = publisher(probe, reliability)
+    wait_matched(probe, pub)
+    probe.wait_for_publishers({'/b1/bhm/soc': 1})
+    last_stamp = publish(pub, 100.0, 200)
+    wait_for_estimate_at(probe, last_stamp)
+    # Discovery may lose the first few estimates to the probe; the estimator none of the input.
+    assert len(probe.get('/b1/bhm/soc')) >= 180, graph.log('estimator')
+    time.sleep(0.5)
+
+    # A subscriber that joins now (e.g. a ground station) still gets the latest estimates.
+    late: list[SocEstimate] = []
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    with probe.lock:
+        probe.node.create_subscription(SocEstimate, '/b1/bhm/soc', late.append, qos)
+    assert probe.wait_for(lambda: len(late) > 0, 20.0), 'the late joiner got nothing'
+    time.sleep(0.5)
+    newest = late[-1].header.stamp
+    assert newest.sec + 1e-9 * newest.nanosec == pytest.approx(last_stamp, abs=1e-6)
+    assert 1 <= len(late) <= 50     # the publisher keeps the last 50
+    assert graph.procs['estimator'].poll() is None
+
+
+def test_gap_and_drop_out_are_reported_and_the_filter_carries_on(graph: Graph,
+                                                                 probe: Probe) -> None:
+    probe.subscribe('/b1/bhm/soc', SocEstimate)
+    probe.subscribe('/diagnostics', DiagnosticArray)
+    graph.start('estimator', 'estimator', {'initial_soc': 0.6, 'silence_timeout_s': 2.0,
+                                           'diagnostics_period_s': 0.2})
+    pub = publisher(probe, ReliabilityPolicy.RELIABLE)
+    wait_matched(probe, pub)
+    probe.wait_for_publishers({'/b1/bhm/soc': 1})
+    t = publish(pub, 0.0, 60)
+    before = wait_for_estimate_at(probe, t)
+
+    # A 15 s gap in the stamps: reported on the estimate; the filter propagates over it
+    # (its covariance growth over a gap is checked in tests/unit/test_tracker.py).
+    after_gap = wait_for_estimate_at(probe, publish(pub, t + 15.0, 1))
+    assert after_gap.status == SocEstimate.STATUS_WARN
+    assert 'gap of 15.0 s' in after_gap.status_message
+    q_as = 6.0 * 3600.0
+    assert after_gap.soc == pytest.approx(before.soc - 15.0 * CURRENT_A / q_as, abs=0.01)
+
+    # A drop-out: nothing for 3 s of wall time -> ERROR in the diagnostics, then recovery.
+    time.sleep(3.0)
+    silent = estimator_statuses(probe)[-1]
+    assert silent.level == DiagnosticStatus.ERROR and 'no battery/state' in silent.message
+    last = wait_for_estimate_at(probe, publish(pub, t + 15.05, 40))
+    time.sleep(0.6)
+    recovered = estimator_statuses(probe)[-1]
+    assert 'no battery/state' not in recovered.message, recovered.message
+    assert last.status == SocEstimate.STATUS_OK and 0.0 < last.soc < 1.0
+    assert math.isfinite(last.soc_std) and graph.procs['estimator'].poll() is None
+
+
+def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: Probe) -> None:
+    """Thresholds set so the sample flight crosses them: ok -> low -> critical, no flicker."""
+    for topic, kind in (('/b1/bhm/battery_state', BatteryState), ('/b1/bhm/eod', EodPrediction),
+                        ('/diagnostics', DiagnosticArray)):
+        probe.subscribe(topic, kind)
+    thresholds = {'soc_warn': 0.5, 'soc_critical': 0.3, 'rul_reserve_s': 120.0,
+                  'rul_warn_s': 120.0, 'rul_critical_s': 60.0, 'rul_statistic': 'mean'}
+    graph.start('estimator', 'estimator', {'eod_timeout_s': 60.0, **thresholds})
+    graph.start('prognoser', 'prognoser', {'period_s': 10.0, 'methods': ['unscented'],
+                                           **thresholds})
+    probe.wait_for_publishers({'/b1/bhm/battery_state': 1, '/b1/bhm/eod': 1})
+    rate = 25.0
+    graph.start('replay', 'sensor_replay', {'file': str(sample_bag()), 'rate': rate,
+                                            'wait_for_subscribers': 1, 'start_delay_s': 1.0})
+    rec = read_recording(sample_bag())
+    assert graph.wait('replay', timeout_s=60 + (rec.time_s[-1] - rec.time_s[0]) / rate) == 0
+    time.sleep(1.5)
+
+    health = [m.power_supply_health for m in probe.get('/b1/bhm/battery_state')]
+    changes = [h for k, h in enumerate(health) if k == 0 or h != health[k - 1]]
+    assert changes == [BatteryState.POWER_SUPPLY_HEALTH_GOOD,
+                       BatteryState.POWER_SUPPLY_HEALTH_UNSPEC_FAILURE,
+                       BatteryState.POWER_SUPPLY_HEALTH_DEAD], changes
+    eods = probe.get('/b1/bhm/eod')
+    levels = [m.warning for m in eods]
+    assert levels[0] == EodPrediction.WARNING_NONE and levels[-1] == EodPrediction.WARNING_CRITICAL
+    assert levels == sorted(levels)     # hysteresis: the level only rises on a discharge
+    assert 'critical' in eods[-1].warning_message
+    statuses = estimator_statuses(probe)
+    assert {DiagnosticStatus.WARN, DiagnosticStatus.ERROR} <= {s.level for s in statuses}
+    prog = [s for a in probe.get('/diagnostics') for s in a.status if s.name == 'bhm/b1/prognoser']
+    assert prog[-1].level == DiagnosticStatus.ERROR
