@@ -2,7 +2,9 @@
 
 `evaluate(recording, battery, config)` runs `SocTracker` and `Prognoser` over the samples in
 order, exactly as the estimator and prognoser nodes do (the prognoser at time t sees only data up
-to t), and computes the SPEC 9 metrics. No ROS.
+to t), and computes the SPEC 9 metrics, and per prediction method the prognostic metrics of
+SPEC 5 (`prognostic_metrics`: alpha-lambda accuracy, prognostic horizon, relative accuracy,
+calibration) under `metrics['prognostics']`. No ROS.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.core import metrics
+from bhm_nodes.core import metrics, prognostic_metrics
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.prognostics import EodPrediction, Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
@@ -28,6 +30,12 @@ class EvaluationConfig:
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     prognoser: PrognoserConfig = field(default_factory=PrognoserConfig)
+    alpha: float = 0.3    # half-width of the accuracy cone of the prognostic metrics
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.alpha) and 0.0 < self.alpha < 1.0):
+            msg = f'alpha must be in (0, 1), got {self.alpha!r}'
+            raise ValueError(msg)
 
 
 @dataclass
@@ -54,6 +62,54 @@ def _lambda_errors(predictions: list[EodPrediction], method: str, t0: float,
     rul = {str(lam): (None if pt is None or not math.isfinite(pt.rul_rel_error)
                       else pt.rul_rel_error) for lam, pt in points.items()}
     return eod, rul
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def prognostic_summary(predictions: list[EodPrediction], method: str, *, t0_s: float,
+                       eod_true_s: float, alpha: float = 0.3) -> dict[str, Any]:
+    """The prognostic metrics of `method`'s predictions, as `metrics.json` holds them.
+
+    `eod_true_s` is measured from `t0_s`, the first sample (prediction times are shifted to the
+    same origin). The point prediction is the EOD mean (as `eod_rel_error`); the bounds are
+    `[eod_lower_s, eod_upper_s]`. Values that do not exist (no prediction yet, an EOD beyond
+    the horizon in a mean) are None. Keys: `alpha`, `n_predictions` (made before the true EOD),
+    `alpha_lambda` (per lambda key: `within`, `t_lambda_s`, `t_pred_s`, `rul_pred_s`,
+    `rul_true_s`, `relative_error`), `relative_accuracy` (per lambda key),
+    `cumulative_relative_accuracy`, `fraction_within_alpha` (inside the `(1 +/- alpha) RUL*`
+    cone), `prognostic_horizon_s` and `prognostic_horizon_start_s` (Saxena's constant alpha
+    bounds), `prognostic_horizon_cone_s` (the cone), `calibration` (fraction of the
+    predictions whose bounds hold the true EOD).
+    """
+    rows = [p for p in predictions if p.method == method]
+    t = np.array([p.t_s - t0_s for p in rows])
+    eod = np.array([p.eod_mean_s - t0_s for p in rows])
+    result = prognostic_metrics.assess(
+        t, eod, eod_true_s, eod_lower_s=[p.eod_lower_s - t0_s for p in rows],
+        eod_upper_s=[p.eod_upper_s - t0_s for p in rows], alpha=alpha,
+        lambdas=metrics.LAMBDAS)
+    cone = prognostic_metrics.prognostic_horizon(t, eod, eod_true_s, alpha=alpha, bounds='cone')
+    points = {str(pt.lam): pt for pt in result.alpha_lambda}
+    return {
+        'alpha': alpha,
+        'n_predictions': result.n_predictions,
+        'alpha_lambda': {key: {
+            'within': pt.within, 't_lambda_s': pt.t_lambda_s,
+            't_pred_s': _finite_or_none(pt.t_pred_s),
+            'rul_pred_s': _finite_or_none(pt.rul_pred_s),
+            'rul_true_s': _finite_or_none(pt.rul_true_s),
+            'relative_error': _finite_or_none(pt.relative_error)} for key, pt in points.items()},
+        'relative_accuracy': {key: _finite_or_none(1.0 - abs(pt.relative_error))
+                              for key, pt in points.items()},
+        'cumulative_relative_accuracy': _finite_or_none(result.cumulative_relative_accuracy),
+        'fraction_within_alpha': _finite_or_none(result.fraction_within_alpha),
+        'prognostic_horizon_s': _finite_or_none(result.horizon.horizon_s),
+        'prognostic_horizon_start_s': _finite_or_none(result.horizon.t_start_s),
+        'prognostic_horizon_cone_s': _finite_or_none(cone.horizon_s),
+        'calibration': _finite_or_none(result.calibration),
+    }
 
 
 def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *,
@@ -109,10 +165,15 @@ def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *
         result_metrics['rul_rel_error'] = per_method[methods[0]][1]
         result_metrics['by_method'] = {m: {'eod_rel_error': e, 'rul_rel_error': r}
                                        for m, (e, r) in per_method.items()}
+        result_metrics['prognostics'] = {
+            m: prognostic_summary(predictions, m, t0_s=t0, eod_true_s=eod_true,
+                                  alpha=config.alpha) for m in methods}
     else:
         empty = {str(lam): None for lam in metrics.LAMBDAS}
         result_metrics['eod_rel_error'] = dict(empty)
         result_metrics['rul_rel_error'] = dict(empty)
+        result_metrics['prognostics'] = {}
+    result_metrics['alpha'] = config.alpha
     result_metrics['method'] = methods[0]
     return Evaluation(t0_s=t0, estimates=estimates, soc_true=true, predictions=predictions,
                       skipped=skipped, eod_true_s=eod_true, v_eod_v=prognoser.v_eod_v,

@@ -2,11 +2,13 @@
 
     bhm-evaluate FLIGHT_FILE --battery battery.yaml --output DIR [--estimator {cc,ekf,ukf}]
                  [--initial-soc S] [--v-eod V] [--current-sign ...] [--topic T]
-                 [--compare cc,ekf,ukf] [--period-s P] [--methods m1,m2]
+                 [--compare cc,ekf,ukf] [--period-s P] [--methods m1,m2] [--alpha A]
 
-Writes DIR/estimates.csv, DIR/predictions.csv, DIR/metrics.json and plots (soc.png,
-soc_error.png, rul.png). With --compare, runs each estimator and prints one table like paper 001's
-Tables 3-4 (end SOC, MAX and RMSE of the SOC error), writing each run to DIR/<estimator>/.
+Writes DIR/estimates.csv, DIR/predictions.csv, DIR/metrics.json (with the prognostic metrics of
+every method under "prognostics", against the alpha cone) and plots (soc.png, soc_error.png,
+rul.png: RUL and EOD predictions with their bounds in the alpha cone, as paper 002's Fig. 13).
+With --compare, runs each estimator and prints one table like paper 001's Tables 3-4 (end SOC,
+MAX and RMSE of the SOC error), writing each run to DIR/<estimator>/.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import math
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -60,6 +63,48 @@ def write_predictions(path: Path, ev: Evaluation) -> None:
                           p.n_reached, f'{p.future_power_w:.2f}'])
 
 
+def plot_rul(ax_rul: Any, ax_eod: Any, ev: Evaluation, alpha: float) -> None:
+    """Paper 002's Fig. 13: RUL and EOD predictions with their bounds against the truth.
+
+    Each method's mean with error bars from its lower to its upper bound; the true RUL with the
+    `(1 +/- alpha) RUL*` cone, and the true EOD. An unbounded upper bound (a sample beyond the
+    horizon) is drawn to the top of the axes.
+    """
+    eod_true = ev.eod_true_s if math.isfinite(ev.eod_true_s) else math.nan
+    t_end = max(p.t_s for p in ev.predictions) - ev.t0_s
+    finite_rul = [p.eod_mean_s - p.t_s for p in ev.predictions if math.isfinite(p.eod_mean_s)]
+    rul_top = 1.3 * max(finite_rul + [eod_true if math.isfinite(eod_true) else 1.0, 1.0])
+    eod_top = rul_top + t_end
+    methods = list(dict.fromkeys(p.method for p in ev.predictions))
+    for k, method in enumerate(methods):
+        rows = [p for p in ev.predictions if p.method == method]
+        # A small shift per method keeps the error bars of methods predicting together apart.
+        tp = np.array([p.t_s - ev.t0_s for p in rows]) + 0.004 * t_end * (k - len(methods) / 2)
+        eod = np.array([p.eod_mean_s for p in rows]) - ev.t0_s
+        lo = np.minimum(np.array([p.eod_lower_s for p in rows]) - ev.t0_s, eod_top)
+        hi = np.minimum(np.array([p.eod_upper_s for p in rows]) - ev.t0_s, eod_top)
+        rul = np.minimum(eod - tp, rul_top)
+        eod = np.minimum(eod, eod_top)
+        for ax, centre, low, high in ((ax_rul, rul, np.minimum(lo - tp, rul), hi - tp),
+                                      (ax_eod, eod, lo, hi)):
+            ax.errorbar(tp, centre, yerr=[centre - low, high - centre], fmt='o', ms=3,
+                        capsize=2, lw=1, color=f'C{k}', label=method)
+    if math.isfinite(eod_true):
+        tt = np.array([0.0, eod_true])
+        true_rul = eod_true - tt
+        ax_rul.plot(tt, true_rul, 'k--', label='true RUL')
+        ax_rul.fill_between(tt, (1 - alpha) * true_rul, (1 + alpha) * true_rul, color='k',
+                            alpha=0.1, label=f'α = {alpha:g} cone')
+        ax_eod.axhline(eod_true, color='k', ls='--', label='true EOD')
+        ax_eod.fill_between(tt, eod_true - alpha * true_rul, eod_true + alpha * true_rul,
+                            color='k', alpha=0.1)
+    ax_rul.set(ylabel='RUL (s)', ylim=(0.0, rul_top),
+               title='Remaining useful life and end of discharge (bars: lower to upper bound)')
+    ax_eod.set(xlabel='time (s)', ylabel='EOD (s from the start)', ylim=(0.0, eod_top))
+    ax_rul.legend(fontsize=8)
+    ax_eod.legend(fontsize=8)
+
+
 def plot(out_dir: Path, ev: Evaluation, alpha: float = 0.3) -> list[Path]:
     """SOC against the truth, its error, and RUL against the truth with the alpha cone."""
     import matplotlib
@@ -91,23 +136,8 @@ def plot(out_dir: Path, ev: Evaluation, alpha: float = 0.3) -> list[Path]:
         fig.savefig(files[-1], dpi=110, bbox_inches='tight')
         plt.close(fig)
     if ev.predictions:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for method in dict.fromkeys(p.method for p in ev.predictions):
-            rows = [p for p in ev.predictions if p.method == method]
-            tp = np.array([p.t_s for p in rows]) - ev.t0_s
-            rul = np.array([p.rul_mean_s for p in rows])
-            lo = np.array([p.eod_lower_s - p.t_s for p in rows])
-            hi = np.array([min(p.eod_upper_s - p.t_s, 2 * max(rul.max(), 1.0)) for p in rows])
-            line, = ax.plot(tp, rul, 'o-', ms=3, label=method)
-            ax.fill_between(tp, lo, hi, color=line.get_color(), alpha=0.15)
-        if math.isfinite(ev.eod_true_s):
-            tt = np.array([0.0, ev.eod_true_s])
-            true_rul = ev.eod_true_s - tt
-            ax.plot(tt, true_rul, 'k-', label='true RUL')
-            ax.fill_between(tt, (1 - alpha) * true_rul, (1 + alpha) * true_rul, color='k',
-                            alpha=0.1, label=f'α = {alpha} cone')
-        ax.set(xlabel='time (s)', ylabel='RUL (s)', title='Remaining useful life')
-        ax.legend()
+        fig, (ax_rul, ax_eod) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+        plot_rul(ax_rul, ax_eod, ev, alpha)
         files.append(out_dir / 'rul.png')
         fig.savefig(files[-1], dpi=110, bbox_inches='tight')
         plt.close(fig)
@@ -125,7 +155,7 @@ def run_one(recording: Recording, battery: Battery, config: EvaluationConfig, ou
     write_predictions(out_dir / 'predictions.csv', ev)
     (out_dir / 'metrics.json').write_text(json.dumps(ev.metrics, indent=2) + '\n',
                                           encoding='utf-8')
-    plot(out_dir, ev)
+    plot(out_dir, ev, alpha=config.alpha)
     return ev
 
 
@@ -157,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--methods', default='unscented,voltage_sim_mean_power,soc_slope_ema',
                         help=f'comma-separated prognostic methods from {", ".join(METHOD_NAMES)};'
                              ' the first is the one scored')
+    parser.add_argument('--alpha', type=float, default=0.3,
+                        help='half-width of the accuracy cone of the prognostic metrics and of '
+                             'rul.png, a fraction of the true RUL (paper 002: 0.3)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     args = parser.parse_args(argv)
     try:
@@ -167,11 +200,13 @@ def main(argv: list[str] | None = None) -> int:
             tracker=TrackerConfig(estimator=args.estimator, initial_soc=args.initial_soc),
             prognoser=PrognoserConfig(methods=tuple(args.methods.split(',')),
                                       period_s=args.period_s, v_eod_v=args.v_eod,
-                                      flight_plan=plan))
+                                      flight_plan=plan),
+            alpha=args.alpha)
         names = args.compare.split(',') if args.compare else [args.estimator]
         unknown = [n for n in names if n not in ESTIMATOR_NAMES]
         if unknown:
-            raise ValueError(f'--compare: unknown estimators {unknown}; expected {ESTIMATOR_NAMES}')
+            msg = f'--compare: unknown estimators {unknown}; expected {ESTIMATOR_NAMES}'
+            raise ValueError(msg)
         show = not args.quiet and sys.stderr.isatty()
         results = {}
         for name in names:

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from bhm_nodes.core.battery import load_battery
+from bhm_nodes.core.prognostics import EodPrediction
+from bhm_nodes.evaluate import prognostic_summary
 from bhm_nodes.paths import packaged_battery_file
 from bhm_nodes.sim.truth import TruthCell, simulate_power
 from bhm_nodes.tools.evaluate import main
@@ -76,6 +78,7 @@ def test_recording_without_truth_or_cut_off(tmp_path: Path) -> None:
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['soc_rmse'] is None and metrics['eod_true_s'] is None
     assert metrics['eod_rel_error'] == {'0.25': None, '0.5': None, '0.75': None}
+    assert metrics['prognostics'] == {} and metrics['alpha'] == 0.3
 
 
 @pytest.mark.parametrize('args, message', [
@@ -99,3 +102,92 @@ def test_unusable_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     csv.write_text('time_s,voltage_v,current_a\n0,nan,1\n1,nan,1\n')
     assert main([str(csv), '--output', str(tmp_path / 'o'), '--quiet']) == 2
     assert 'no usable sample (first problem: non-finite sample' in capsys.readouterr().err
+
+
+PROGNOSTIC_KEYS = {'alpha', 'n_predictions', 'alpha_lambda', 'relative_accuracy',
+                   'cumulative_relative_accuracy', 'fraction_within_alpha',
+                   'prognostic_horizon_s', 'prognostic_horizon_start_s',
+                   'prognostic_horizon_cone_s', 'calibration'}
+
+
+def _predictions(eod_true: float, t0: float, *, shift: float = 0.0,
+                 half_width: float = 5.0) -> list[EodPrediction]:
+    """One prediction every 60 s: EOD = truth + shift x RUL, bounds +/- half_width."""
+    rows = []
+    for t in np.arange(60.0, eod_true, 60.0):
+        eod = eod_true + shift * (eod_true - t)
+        rows.append(EodPrediction(
+            t_s=t0 + t, method='unscented', criterion='voltage', eod_mean_s=t0 + eod,
+            eod_median_s=t0 + eod, eod_lower_s=t0 + max(eod - half_width, t),
+            eod_upper_s=t0 + eod + half_width, n_simulations=27, n_reached=27, horizon_s=3600.0))
+    return rows
+
+
+def test_prognostic_summary_on_the_truth() -> None:
+    # Predictions exactly on the truth: every test passes, the bounds always hold it.
+    rows = _predictions(1217.0, t0=1000.0)
+    out = prognostic_summary(rows, 'unscented', t0_s=1000.0, eod_true_s=1217.0)
+    assert set(out) == PROGNOSTIC_KEYS
+    assert out['n_predictions'] == 20 and out['alpha'] == 0.3
+    assert all(p['within'] for p in out['alpha_lambda'].values())
+    assert out['alpha_lambda']['0.5']['t_pred_s'] == 600.0          # last one before 608.5 s
+    assert out['alpha_lambda']['0.5']['rul_true_s'] == pytest.approx(617.0)
+    assert out['relative_accuracy'] == {'0.25': 1.0, '0.5': 1.0, '0.75': 1.0}
+    assert out['cumulative_relative_accuracy'] == 1.0 and out['fraction_within_alpha'] == 1.0
+    assert out['calibration'] == 1.0
+    assert out['prognostic_horizon_s'] == pytest.approx(1217.0 - 60.0)
+    assert out['prognostic_horizon_cone_s'] == pytest.approx(1217.0 - 60.0)
+
+
+def test_prognostic_summary_outside_the_cone() -> None:
+    # 40 % of the RUL late: outside the 0.3 cone everywhere, and outside its +/-5 s bounds.
+    rows = _predictions(1217.0, t0=0.0, shift=0.4)
+    out = prognostic_summary(rows, 'unscented', t0_s=0.0, eod_true_s=1217.0)
+    assert not any(p['within'] for p in out['alpha_lambda'].values())
+    assert out['alpha_lambda']['0.25']['relative_error'] == pytest.approx(0.4)
+    assert out['relative_accuracy']['0.75'] == pytest.approx(0.6)
+    assert out['fraction_within_alpha'] == 0.0 and out['calibration'] == 0.0
+    assert out['prognostic_horizon_cone_s'] is None
+    # A wider cone takes them in; bounds as wide as the error hold the truth.
+    wide = prognostic_summary(_predictions(1217.0, t0=0.0, shift=0.4, half_width=1217.0),
+                              'unscented', t0_s=0.0, eod_true_s=1217.0, alpha=0.45)
+    assert all(p['within'] for p in wide['alpha_lambda'].values())
+    assert wide['calibration'] == 1.0 and wide['alpha'] == 0.45
+
+
+def test_prognostic_summary_without_predictions() -> None:
+    out = prognostic_summary([], 'unscented', t0_s=0.0, eod_true_s=700.0)
+    assert out['n_predictions'] == 0
+    assert out['alpha_lambda']['0.25']['within'] is False
+    assert out['alpha_lambda']['0.25']['t_pred_s'] is None
+    assert out['calibration'] is None and out['prognostic_horizon_s'] is None
+
+
+def test_prognostics_in_metrics_json(flight_csv: Path, tmp_path: Path) -> None:
+    out = tmp_path / 'ev'
+    methods = 'unscented,voltage_sim_mean_power,soc_slope_ema'
+    assert main([str(flight_csv), '--output', str(out), '--quiet', '--period-s', '20.0',
+                 '--methods', methods, '--alpha', '0.25']) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['alpha'] == 0.25
+    assert set(metrics['prognostics']) == set(methods.split(','))
+    rows = [line.split(',') for line in (out / 'predictions.csv').read_text().splitlines()[1:]]
+    for method, summary in metrics['prognostics'].items():
+        assert set(summary) == PROGNOSTIC_KEYS and summary['alpha'] == 0.25
+        ours = [r for r in rows if r[1] == method and float(r[0]) < metrics['eod_true_s']]
+        assert summary['n_predictions'] == len(ours) > 5
+        assert set(summary['alpha_lambda']) == {'0.25', '0.5', '0.75'}
+        # The same alpha-lambda test, recomputed from predictions.csv.
+        for key, point in summary['alpha_lambda'].items():
+            lam_t = float(key) * metrics['eod_true_s']
+            last = [r for r in ours if float(r[0]) <= lam_t][-1]
+            rel = (float(last[6]) - float(last[7])) / float(last[7])
+            assert point['relative_error'] == pytest.approx(rel, abs=1e-5)
+            assert point['within'] == (abs(rel) <= 0.25)
+        inside = [float(r[4]) <= metrics['eod_true_s'] <= float(r[5]) for r in ours]
+        assert summary['calibration'] == pytest.approx(sum(inside) / len(inside))
+
+
+def test_bad_alpha(flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([str(flight_csv), '--output', str(tmp_path), '--quiet', '--alpha', '1.5']) == 2
+    assert 'alpha must be in (0, 1), got 1.5' in capsys.readouterr().err
