@@ -2,8 +2,8 @@
 /**:
   ros__parameters:
     battery_file: ''              # '' = the packaged paper-000 6S 6 Ah preset
-    estimator: ekf                # cc | ekf | ukf
-    initial_soc: -1.0             # -1 = from the first voltage (battery at rest)
+    estimator: ekf                # cc | ekf | ukf | ekf_joint | ukf_joint (SOC + resistance)
+    initial_soc: -1.0             # -1 = from the first voltage (rested, or settled under load)
     battery_id: ''                # '' = the namespace
     max_gap_s: 5.0
     silence_timeout_s: 3.0
@@ -11,3 +11,4 @@
     soc_warn: 0.25
     soc_critical: 0.15
     soc_hysteresis: 0.02
+    eod_timeout_s: 60.0           # the prognoser's warning counts this long (wall time)

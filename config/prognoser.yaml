@@ -16,7 +16,13 @@
     v_eod_v: -1.0                 # -1 = the battery file's cut-off
     soc_floor: -1.0               # -1 = the battery file's floor
     battery_id: ''
-    rul_warn_s: 120.0
+    diagnostics_period_s: 1.0
+    # Warnings (also on the estimator: a '/**' params file shared by both sets them once).
+    soc_warn: 0.25
+    soc_critical: 0.15
+    soc_hysteresis: 0.02
+    rul_reserve_s: 0.0            # time needed after turning back (return home, land), s
+    rul_warn_s: 120.0             # margins over the reserve
     rul_critical_s: 60.0
     rul_hysteresis_s: 10.0
-    diagnostics_period_s: 1.0
+    rul_statistic: lower          # lower (bound) | mean
