@@ -129,13 +129,13 @@ class BatteryWarnings:
         """Why the level is not ok ('' when it is)."""
         parts = []
         if self._soc.level:
-            parts.append(f'SOC {self.soc:.1%} {LEVEL_NAMES[self._soc.level]} (below '
+            parts.append(f'SOC {self.soc:.1%} {LEVEL_NAMES[self._soc.level]} (threshold '
                          f'{self._line(self.config.soc, self._soc.level):.0%})')
         if self._rul.level:
             reserve = (f' after the {self.config.rul_reserve_s:.0f} s reserve'
                        if self.config.rul_reserve_s else '')
             parts.append(f'RUL {self.config.rul_statistic} {self.rul_margin_s:.0f} s{reserve} '
-                         f'{LEVEL_NAMES[self._rul.level]} (below '
+                         f'{LEVEL_NAMES[self._rul.level]} (threshold '
                          f'{self._line(self.config.rul, self._rul.level):.0f} s)')
         return '; '.join(parts)
 

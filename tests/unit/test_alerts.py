@@ -48,7 +48,7 @@ def test_battery_level_is_the_worse_of_soc_and_rul() -> None:
     assert w.update_rul(200.0, 100.0) == LEVEL_LOW          # the lower bound by default
     assert w.rul_level == LEVEL_LOW and 'RUL lower 100 s low' in w.message
     assert w.update_soc(0.1) == LEVEL_CRITICAL
-    assert w.message.startswith('SOC 10.0% critical (below 15%)')
+    assert w.message.startswith('SOC 10.0% critical (threshold 15%)')
     assert w.update_rul(500.0, 400.0) == LEVEL_CRITICAL      # SOC still critical
     assert w.rul_level == LEVEL_NONE
 

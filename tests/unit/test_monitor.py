@@ -140,7 +140,7 @@ def test_level_is_the_worst_of_prediction_estimate_diagnostics_and_health() -> N
 
 def test_a_warning_passed_on_by_several_nodes_is_one_note() -> None:
     state = MonitorState()
-    text = 'RUL lower 0 s critical (below 60 s)'
+    text = 'RUL lower 0 s critical (threshold 60 s)'
     state.on_soc('/b1', soc(), now_s=0.0)
     state.on_eod('/b1', eod(warning=2, message=text), now_s=0.0)
     state.on_diagnostics([DiagnosticReading('bhm/b1/estimator', 2, f'prognoser: {text}'),
