@@ -219,11 +219,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.compare:
         true_end = next(iter(results.values())).metrics['soc_true_final']
-        print(f'{"method":8} {"end SOC %":>10} {"MAX %":>8} {"RMSE %":>8}   (true end SOC '
+        print(f'{"method":9} {"end SOC %":>10} {"MAX %":>8} {"RMSE %":>8}   (true end SOC '
               f'{_pct(true_end)} %)')
         for name, ev in results.items():
             m = ev.metrics
-            print(f'{name:8} {_pct(m["soc_final"]):>10} {_pct(m["soc_max_abs_error"]):>8} '
+            print(f'{name:9} {_pct(m["soc_final"]):>10} {_pct(m["soc_max_abs_error"]):>8} '
                   f'{_pct(m["soc_rmse"]):>8}')
     else:
         m = results[names[0]].metrics
