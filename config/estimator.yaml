@@ -12,3 +12,4 @@
     soc_critical: 0.15
     soc_hysteresis: 0.02
     eod_timeout_s: 60.0           # the prognoser's warning counts this long (wall time)
+    executor: single_threaded     # or events: rclpy's C++ EventsExecutor, half the CPU per sample

@@ -134,6 +134,35 @@ class Throttle:
         return False
 
 
+EXECUTORS = ('single_threaded', 'events')
+EXECUTOR_PARAM = Param(
+    'executor', 'single_threaded',
+    "rclpy executor: single_threaded, or events (rclpy's experimental C++ EventsExecutor: "
+    'about half the CPU per message, for high sample rates)')
+
+
+def check_executor(name: str) -> str:
+    """Return `name` if it is an executor of EXECUTORS, else raise ConfigError."""
+    if name not in EXECUTORS:
+        msg = f"parameter 'executor' must be one of {EXECUTORS}, got {name!r}"
+        raise ConfigError(msg)
+    return name
+
+
+def _spin(node: Node) -> None:
+    """Spin `node` with the executor its `executor` parameter names (if it declares one)."""
+    kind = node.get_parameter('executor').value if node.has_parameter('executor') else ''
+    if kind != 'events':
+        rclpy.spin(node)
+        return
+    from rclpy.experimental import EventsExecutor
+    executor = EventsExecutor()
+    executor.add_node(node)
+    # spin_once in a loop: EventsExecutor.spin() in rclpy 7.1.6 dispatches no callbacks here.
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.5)
+
+
 def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init rclpy, build the node, spin until shutdown; 1 if the node cannot configure itself."""
     rclpy.init(args=args if args is not None else sys.argv)
@@ -141,7 +170,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     code = 0
     try:
         node = factory()
-        rclpy.spin(node)
+        _spin(node)
     except (ConfigError, BatteryFileError, FlightPlanError, RecordingError,
             FileNotFoundError) as err:
         rclpy.logging.get_logger(name).fatal(f'cannot start: {err}')

@@ -5,7 +5,9 @@ when discharging (SPEC section 1). The conversion happens here, once, in each di
 """
 from __future__ import annotations
 
+import array
 import math
+from typing import Any
 
 import numpy as np
 from bhm_msgs.msg import EodPrediction as EodPredictionMsg
@@ -25,12 +27,17 @@ def time_to_s(stamp: Time) -> float:
 
 def s_to_time(t_s: float) -> Time:
     """A `builtin_interfaces/Time` for `t_s` seconds (clamped to the representable range)."""
+    sec, nanosec = _sec_nanosec(t_s)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _sec_nanosec(t_s: float) -> tuple[int, int]:
+    """Seconds and nanoseconds of `s_to_time(t_s)`."""
     if not math.isfinite(t_s):
         t_s = 0.0 if t_s < 0 else 2.0 ** 31 - 1.0
     t_s = min(max(t_s, 0.0), 2.0 ** 31 - 1.0)
     sec = int(math.floor(t_s))
-    nanosec = min(int(round((t_s - sec) * 1e9)), 999_999_999)
-    return Time(sec=sec, nanosec=nanosec)
+    return sec, min(int(round((t_s - sec) * 1e9)), 999_999_999)
 
 
 def sample_from_battery_state(msg: BatteryState) -> Sample:
@@ -65,17 +72,27 @@ _STATUS_LEVEL = {STATUS_OK: DiagnosticStatus.OK, STATUS_WARN: DiagnosticStatus.W
 
 
 def soc_estimate_msg(est: SocEstimate, *, frame_id: str, capacity_ah: float, model: str,
-                     estimator: str, state_names: tuple[str, ...]) -> SocEstimateMsg:
-    """`bhm_msgs/SocEstimate` from a core estimate."""
-    msg = SocEstimateMsg()
-    msg.header.stamp = s_to_time(est.t_s)
-    msg.header.frame_id = frame_id
-    msg.soc = est.soc
-    msg.soc_std = est.soc_std
-    msg.soc_lower = min(max(est.soc - 2.0 * est.soc_std, 0.0), 1.0)
-    msg.soc_upper = min(max(est.soc + 2.0 * est.soc_std, 0.0), 1.0)
-    msg.capacity_ah = float(capacity_ah)
-    msg.charge_ah = est.soc * float(capacity_ah)
+                     estimator: str, state_names: tuple[str, ...],
+                     out: SocEstimateMsg | None = None) -> SocEstimateMsg:
+    """`bhm_msgs/SocEstimate` from a core estimate.
+
+    Every field is set, so `out`, a message to fill instead of a new one, gives the same
+    message: a node that publishes one per sample (hundreds per second) reuses one, since
+    building a message costs more than filling it (publishing copies it).
+    """
+    # The arrays go in as array.array from their bytes, not element by element: the same
+    # values as float() of each element.
+    msg = SocEstimateMsg() if out is None else out
+    header = msg.header
+    header.stamp.sec, header.stamp.nanosec = _sec_nanosec(est.t_s)
+    header.frame_id = frame_id
+    soc, soc_std, capacity = est.soc, est.soc_std, float(capacity_ah)
+    msg.soc = soc
+    msg.soc_std = soc_std
+    msg.soc_lower = min(max(soc - 2.0 * soc_std, 0.0), 1.0)
+    msg.soc_upper = min(max(soc + 2.0 * soc_std, 0.0), 1.0)
+    msg.capacity_ah = capacity
+    msg.charge_ah = soc * capacity
     msg.voltage_v = est.voltage_v
     msg.discharge_current_a = est.current_a
     msg.power_w = est.voltage_v * est.current_a
@@ -83,13 +100,18 @@ def soc_estimate_msg(est: SocEstimate, *, frame_id: str, capacity_ah: float, mod
     msg.innovation_v = est.innovation_v
     msg.innovation_std_v = est.innovation_std_v
     msg.state_names = list(state_names)
-    msg.state = [float(v) for v in est.state]
-    msg.covariance = [float(v) for v in np.asarray(est.covariance).ravel()]
+    msg.state = _doubles(est.state)
+    msg.covariance = _doubles(est.covariance)
     msg.model = model
     msg.estimator = estimator
     msg.status = est.status
     msg.status_message = est.status_message
     return msg
+
+
+def _doubles(values: Any) -> array.array[float]:
+    """A float64 `array.array` of `values` flattened (a message's `float64[]` field)."""
+    return array.array('d', np.ascontiguousarray(values, dtype=np.float64).tobytes())
 
 
 def soc_estimate_from_msg(msg: SocEstimateMsg) -> SocEstimate:
@@ -127,15 +149,28 @@ def power_supply_health(warning_level: int, source_health: int) -> int:
 
 
 def output_battery_state(source: BatteryState, est: SocEstimate, *,
-                         capacity_ah: float, warning_level: int = 0) -> BatteryState:
+                         capacity_ah: float, warning_level: int = 0,
+                         out: BatteryState | None = None) -> BatteryState:
     """The input BatteryState with percentage, charge and capacity from the estimate, and the
-    health from the warning level (`power_supply_health`)."""
-    msg = BatteryState()
+    health from the warning level (`power_supply_health`).
+
+    Every field is set: `out`, a message to fill instead of a new one, gives the same message
+    (see `soc_estimate_msg`).
+    """
+    # Field by field rather than by name through getattr/setattr: this runs for every sample.
+    msg = BatteryState() if out is None else out
     msg.header = source.header
-    for name in ('voltage', 'temperature', 'current', 'design_capacity', 'power_supply_status',
-                 'power_supply_health', 'power_supply_technology', 'present', 'cell_voltage',
-                 'cell_temperature', 'location', 'serial_number'):
-        setattr(msg, name, getattr(source, name))
+    msg.voltage = source.voltage
+    msg.temperature = source.temperature
+    msg.current = source.current
+    msg.design_capacity = source.design_capacity
+    msg.power_supply_status = source.power_supply_status
+    msg.power_supply_technology = source.power_supply_technology
+    msg.present = source.present
+    msg.cell_voltage = source.cell_voltage
+    msg.cell_temperature = source.cell_temperature
+    msg.location = source.location
+    msg.serial_number = source.serial_number
     msg.percentage = float(est.soc)
     msg.capacity = float(capacity_ah)
     msg.charge = float(est.soc * capacity_ah)

@@ -22,8 +22,9 @@ from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.tracker import (STATUS_ERROR, STATUS_OK, STATUS_WARN, Skipped, SocTracker,
                                     TrackerConfig)
 from bhm_nodes.ros import conversions as conv
-from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, Param, SENSOR_QOS,
-                                  Throttle, battery_from_param, declare, run_node)
+from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SENSOR_QOS,
+                                  ConfigError, Param, Throttle, battery_from_param,
+                                  check_executor, declare, run_node)
 
 PARAMS = (
     Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
@@ -38,6 +39,7 @@ PARAMS = (
     Param('soc_warn', 0.25, 'SOC below which the battery is reported low (fraction)', 0.0, 1.0),
     Param('soc_critical', 0.15, 'SOC below which the battery is reported critical', 0.0, 1.0),
     Param('soc_hysteresis', 0.02, 'SOC margin before a level is released', 0.0, 0.5),
+    EXECUTOR_PARAM,
     Param('eod_timeout_s', 60.0, "the prognoser's last warning counts for this long without a "
           'new bhm/eod (s, wall time)', 0.1, 86400.0),
 )
@@ -52,6 +54,7 @@ class EstimatorNode(Node):
         if p['estimator'] not in ESTIMATOR_NAMES:
             msg = f"parameter 'estimator' must be one of {ESTIMATOR_NAMES}, got {p['estimator']!r}"
             raise ConfigError(msg)
+        check_executor(p['executor'])
         self.battery = battery_from_param(p['battery_file'])
         initial = None if p['initial_soc'] < 0 else p['initial_soc']
         self.tracker = SocTracker(self.battery, TrackerConfig(
@@ -81,6 +84,10 @@ class EstimatorNode(Node):
         self.last_skip = ''
         self.last = None
         self.last_wall = math.nan
+        # One output message of each kind, filled for every sample (publish copies it):
+        # cheaper than building new ones hundreds of times a second.
+        self.soc_out = SocEstimateMsg()
+        self.state_out = BatteryState()
         self.get_logger().info(
             f'battery {self.battery.name!r} ({self.battery.series}S{self.battery.parallel}P, '
             f'{self.battery.capacity_ah:g} Ah, model {self.battery.model.name}), '
@@ -107,10 +114,10 @@ class EstimatorNode(Node):
             self.soc_pub.publish(conv.soc_estimate_msg(
                 result, frame_id=self.battery_id, capacity_ah=self.battery.capacity_ah,
                 model=self.tracker.model.name, estimator=self.estimator_name,
-                state_names=self.tracker.model.state_names))
+                state_names=self.tracker.model.state_names, out=self.soc_out))
             self.state_pub.publish(conv.output_battery_state(
                 msg, result, capacity_ah=self.battery.capacity_ah,
-                warning_level=self.warning_level()))
+                warning_level=self.warning_level(), out=self.state_out))
         except Exception as err:  # a callback must never kill the spin loop
             self.n_skipped += 1
             self.last_skip = f'{type(err).__name__}: {err}'

@@ -105,6 +105,7 @@ def test_replay_of_a_corrupt_bag(ros_env: dict[str, str], tmp_path: Path, damage
     ('estimator', 'estimator:=particle', "parameter 'estimator' must be one of"),
     ('estimator', 'initial_soc:=1.5', 'out of range'),
     ('estimator', 'battery_file:=/no/such/battery.yaml', 'cannot read battery file'),
+    ('estimator', 'executor:=fast', "parameter 'executor' must be one of"),
     ('prognoser', 'period_s:=0.0', 'out of range'),
     ('prognoser', 'methods:=[oracle]', 'unknown prognostic methods'),
     ('sensor_replay', 'rate:=20', 'must be of type float'),

@@ -65,12 +65,14 @@ def estimator_statuses(probe: Probe) -> list[DiagnosticStatus]:
             if s.name == 'bhm/b1/estimator']
 
 
-@pytest.mark.parametrize('reliability', [ReliabilityPolicy.BEST_EFFORT,
-                                         ReliabilityPolicy.RELIABLE])
+@pytest.mark.parametrize(('reliability', 'executor'), [
+    (ReliabilityPolicy.BEST_EFFORT, 'single_threaded'),
+    (ReliabilityPolicy.RELIABLE, 'single_threaded'),
+    (ReliabilityPolicy.BEST_EFFORT, 'events')])
 def test_estimator_takes_either_publisher_and_a_late_subscriber_gets_the_latest(
-        graph: Graph, probe: Probe, reliability: ReliabilityPolicy) -> None:
+        graph: Graph, probe: Probe, reliability: ReliabilityPolicy, executor: str) -> None:
     probe.subscribe('/b1/bhm/soc', SocEstimate)
-    graph.start('estimator', 'estimator', {'initial_soc': 0.6})
+    graph.start('estimator', 'estimator', {'initial_soc': 0.6, 'executor': executor})
     pub = publisher(probe, reliability)
     wait_matched(probe, pub)
     probe.wait_for_publishers({'/b1/bhm/soc': 1})

@@ -1,0 +1,438 @@
+"""Latency and load of the estimator through DDS (`make bench`): several batteries at a high rate.
+
+Run as `PYTHONPATH=. .venv/bin/python bench/latency.py [--seconds 20] [--rate-hz 400]
+[--batteries 4] [--estimator ekf]`. On a private ROS_DOMAIN_ID and ROS_HOME (localhost-only
+discovery) it starts one installed `estimator` process per battery (namespaces /b1, /b2, ...,
+the default battery, `initial_soc` 0.9), a driver process (this file with `--driver`) that
+publishes `sensor_msgs/BatteryState` on `/bN/battery/state` best effort (as MAVROS does) at the
+given rate per battery, and a receiver in this process subscribed to `/bN/bhm/soc`.
+
+The driver stamps each message with the system clock just before publishing it. The batteries
+are staggered evenly within the period, as independent drivers would be. The voltage and
+current come from the default pack's own model (a 10-20 A discharge, ROS sign: negative) with
+20 mV of noise, so the filter sees plausible data and stays consistent.
+
+The receiver takes each SocEstimate raw with its MessageInfo and reads only the header stamp
+from the CDR bytes (cheap, so the receiver takes little CPU from the estimators). Latencies:
+
+- `latency_*`: DDS `source_timestamp` of the SocEstimate (set by the estimator's writer when
+  it publishes) minus its `header.stamp` (the stamp of the BatteryState it answers): the
+  driver's publish, the transport, the estimator's executor and callback, up to its publish.
+- `receive_latency_*`: DDS `received_timestamp` in the receiver minus the stamp (adds the
+  transport of the estimate and the reliable writer's delivery).
+
+After `--warmup` seconds (discarded), samples stamped within the next `--seconds` count.
+`estimates_per_sample` is estimates received with a stamp in that window over samples
+published in it. `cpu_per_battery_pct` is the CPU (utime + stime of /proc/<pid>/stat, all
+threads) of each estimator process over the window, in % of one core: the mean over the
+batteries (`cpu_per_battery_max_pct` the largest). The machine may be shared: the load average
+at the start is printed with the figures.
+
+`cpu_us_per_estimate` is their CPU time over the estimates received: when the estimators
+cannot keep up (queues full, latency = the 1000-deep input queue), their CPU share is whatever
+the machine gives them and this is the figure that compares runs. `--callback` times only the
+estimator's callback, in-process (no DDS input), and `--node-command` runs another command
+instead of the installed `estimator` (to compare variants).
+
+`--profile DIR` runs the estimators under cProfile (`DIR/bN.prof`, written when they stop);
+cProfile slows them, so latencies of such a run mean nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+BIN = Path(sys.executable).parent
+TARGET_P99_MS = 2.0
+TARGET_CPU_PCT = 10.0
+_CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+# --- the driver (a separate process) -------------------------------------------------------
+
+def _profiles(n_batteries: int, rate_hz: float, n_samples: int) -> list[tuple[Any, Any]]:
+    """Voltage and current (ROS sign) of each battery, one value per sample, from the model."""
+    from bhm_nodes.core.battery import load_battery
+    from bhm_nodes.core.models import simulate
+    from bhm_nodes.paths import packaged_battery_file
+
+    battery = load_battery(packaged_battery_file())
+    model = battery.model
+    rng = np.random.default_rng(6)
+    t = np.arange(n_samples) / rate_hz
+    out = []
+    for k in range(n_batteries):
+        # A discharge between 10 and 20 A, each battery on its own phase.
+        current = 15.0 + 5.0 * np.sin(2.0 * math.pi * t / 7.0 + k)
+        sim = simulate(model, model.initial_state(0.9), 1.0 / rate_hz, current_a=current)
+        voltage = sim.voltage_v + rng.normal(0.0, 0.02, n_samples)
+        out.append((voltage, -current))
+    return out
+
+
+def run_driver(args: argparse.Namespace) -> int:
+    """Publish BatteryState on /bN/battery/state, print `start <ns>`, then `done <json>`."""
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import BatteryState
+
+    n, rate = args.batteries, args.rate_hz
+    duration_s = args.warmup + args.seconds
+    n_samples = int(math.ceil(duration_s * rate))
+    profiles = _profiles(n, rate, n_samples)
+    rclpy.init()
+    node = rclpy.create_node('latency_driver')
+    pubs, msgs = [], []
+    for k in range(n):
+        pubs.append(node.create_publisher(BatteryState, f'/b{k + 1}/battery/state',
+                                          qos_profile_sensor_data))
+        msg = BatteryState()
+        msg.header.frame_id = f'b{k + 1}'
+        msg.temperature = 25.0
+        msg.charge = msg.capacity = msg.design_capacity = msg.percentage = math.nan
+        msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
+        msg.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LIPO
+        msg.present = True
+        msgs.append(msg)
+    deadline = time.monotonic() + 30.0
+    while any(p.get_subscription_count() < 1 for p in pubs):
+        if time.monotonic() > deadline:
+            print('error: estimators not discovered by the driver within 30 s', flush=True)
+            return 1
+        time.sleep(0.05)
+    time.sleep(0.5)
+    period_ns = int(round(1e9 / rate))
+    t0 = time.time_ns() + 100_000_000
+    window = (t0 + int(args.warmup * 1e9), t0 + int(duration_s * 1e9))
+    print(f'start {t0} {window[0]} {window[1]}', flush=True)
+    counts = [0] * n
+    late_ns = []
+    for j in range(n_samples):
+        for k in range(n):
+            due = t0 + j * period_ns + (k * period_ns) // n
+            wait = due - time.time_ns()
+            if wait > 0:
+                time.sleep(wait * 1e-9)
+            msg = msgs[k]
+            msg.voltage = float(profiles[k][0][j])
+            msg.current = float(profiles[k][1][j])
+            now = time.time_ns()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 1_000_000_000)
+            pubs[k].publish(msg)
+            if window[0] <= now < window[1]:
+                counts[k] += 1
+                late_ns.append(now - due)
+    late = np.asarray(late_ns, dtype=float) * 1e-6
+    print('done ' + json.dumps({
+        'counts': counts, 'late_p50_ms': float(np.percentile(late, 50)) if late.size else 0.0,
+        'late_p99_ms': float(np.percentile(late, 99)) if late.size else 0.0}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+# --- the callback alone (in this process) ----------------------------------------------------
+
+def run_callback(args: argparse.Namespace) -> int:
+    """CPU time of the estimator's `battery/state` callback alone, called directly in-process."""
+    import rclpy
+    from sensor_msgs.msg import BatteryState
+
+    from bhm_nodes.ros.estimator_node import EstimatorNode
+
+    tmp = Path(tempfile.mkdtemp(prefix='bhm-latency-'))
+    os.environ.update({'ROS_DOMAIN_ID': str(150 + os.getpid() % 80),
+                       'ROS_HOME': str(tmp / 'ros_home'),
+                       'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    n_samples = int(args.seconds * args.rate_hz)
+    voltage, current = _profiles(1, args.rate_hz, n_samples)[0]
+    msgs = []
+    t0 = time.time_ns()
+    for j in range(n_samples):
+        msg = BatteryState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+            t0 + int(j * 1e9 / args.rate_hz), 1_000_000_000)
+        msg.header.frame_id = 'b1'
+        msg.voltage, msg.current, msg.temperature = float(voltage[j]), float(current[j]), 25.0
+        msgs.append(msg)
+    rclpy.init(args=['latency', '--ros-args', '-r', '__ns:=/b1', '-p',
+                     f'estimator:={args.estimator}', '-p', 'initial_soc:=0.9'])
+    node = EstimatorNode()
+    try:
+        best = math.inf
+        for _ in range(3):
+            node.tracker = type(node.tracker)(node.battery, node.tracker.config)
+            start = time.process_time()
+            for msg in msgs:
+                node.on_battery_state(msg)
+            best = min(best, (time.process_time() - start) / n_samples)
+        print(f'callback_us_per_sample: {best * 1e6:.1f}')
+        print(f'callback_cpu_pct_at_rate: {best * args.rate_hz * 100:.1f}')
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+# --- the receiver (in this process) ---------------------------------------------------------
+
+class Receiver:
+    """Subscribes /bN/bhm/soc raw with MessageInfo; keeps (stamp, source, received, callback)."""
+
+    def __init__(self, n_batteries: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from bhm_msgs.msg import SocEstimate
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('latency_receiver', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.topics = [f'/b{k + 1}/bhm/soc' for k in range(n_batteries)]
+        self.rows: list[list[tuple[int, int, int, int]]] = [[] for _ in self.topics]
+        self.odd = 0   # messages whose CDR header could not be read
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        for k, topic in enumerate(self.topics):
+            self.node.create_subscription(SocEstimate, topic, self._callback(self.rows[k]), qos,
+                                          raw=True)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _callback(self, rows: list[tuple[int, int, int, int]]) -> Any:
+        unpack = struct.Struct('<iI').unpack_from
+
+        def keep(data: bytes, info: dict[str, int]) -> None:
+            # Two arguments: rclpy passes the MessageInfo too. CDR: 4 bytes of encapsulation
+            # (little endian for 0x0001), then Header.stamp (int32 sec, uint32 nanosec).
+            now = time.time_ns()
+            if len(data) < 12 or data[1] != 1:
+                self.odd += 1
+                return
+            sec, nanosec = unpack(data, 4)
+            rows.append((sec * 1_000_000_000 + nanosec, info['source_timestamp'],
+                         info['received_timestamp'], now))
+        return keep
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # the context is shutting down
+                return
+
+    def wait_for_publishers(self, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if all(self.node.count_publishers(t) >= 1 for t in self.topics):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(timeout=2.0)
+
+
+# --- the orchestrator -----------------------------------------------------------------------
+
+def cpu_ticks(pid: int) -> int:
+    """utime + stime of a process (all its threads), in clock ticks."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return int(fields[11]) + int(fields[12])   # fields 14 and 15 of proc(5)
+
+
+def _sleep_until_ns(t_ns: int) -> None:
+    wait = (t_ns - time.time_ns()) * 1e-9
+    if wait > 0:
+        time.sleep(wait)
+
+
+def _stop(procs: list[subprocess.Popen[Any]]) -> None:
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in procs:
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _read_line(stream: TextIO, prefix: str, proc: subprocess.Popen[str]) -> str:
+    for line in stream:
+        if line.startswith(prefix + ' '):
+            return line[len(prefix) + 1:].strip()
+        if line.startswith('error'):
+            break
+    msg = f'driver exited (code {proc.poll()}) before {prefix!r}'
+    raise RuntimeError(msg)
+
+
+def _ms(values: Any, q: float) -> float:
+    return float(np.percentile(values, q)) * 1e-6
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    tmp = Path(tempfile.mkdtemp(prefix='bhm-latency-'))
+    domain = 150 + os.getpid() % 80
+    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_HOME': str(tmp / 'ros_home'),
+                       'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'PYTHONUNBUFFERED': '1',
+                       'RCUTILS_COLORIZED_OUTPUT': '0'})
+    # The installed executables and package, not a source tree on PYTHONPATH.
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+    params = tmp / 'estimator.yaml'
+    params.write_text(json.dumps({'/**': {'ros__parameters': {
+        'estimator': args.estimator, 'initial_soc': 0.9,
+        'executor': args.executor}}}))   # JSON is YAML
+    procs: list[subprocess.Popen[Any]] = []
+    receiver: Receiver | None = None
+    ok = False
+    try:
+        receiver = Receiver(args.batteries)
+        estimators = []
+        for k in range(args.batteries):
+            cmd = (args.node_command.split() if args.node_command else [str(BIN / 'estimator')])
+            cmd += ['--ros-args', '-r', f'__ns:=/b{k + 1}',
+                   '--params-file', str(params)]
+            if args.profile:
+                Path(args.profile).mkdir(parents=True, exist_ok=True)
+                out = Path(args.profile).resolve() / f'b{k + 1}.prof'
+                cmd = [sys.executable, '-m', 'cProfile', '-o', str(out)] + cmd
+            with (tmp / f'estimator_b{k + 1}.log').open('w') as log:
+                proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+            procs.append(proc)
+            estimators.append(proc)
+        if not receiver.wait_for_publishers(30.0):
+            dead = [f'b{k + 1}' for k, p in enumerate(estimators) if p.poll() is not None]
+            print(f'error: estimators not discovered within 30 s (exited: {dead}); logs in {tmp}',
+                  file=sys.stderr)
+            return 1
+        load_avg = Path('/proc/loadavg').read_text().split()[:3]
+        driver = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), '--driver',
+             '--batteries', str(args.batteries), '--rate-hz', str(args.rate_hz),
+             '--seconds', str(args.seconds), '--warmup', str(args.warmup)],
+            env=env, stdout=subprocess.PIPE, text=True)
+        procs.append(driver)
+        assert driver.stdout is not None
+        t0, w0, w1 = (int(v) for v in _read_line(driver.stdout, 'start', driver).split())
+        _sleep_until_ns(w0)
+        watched = {'estimators': [p.pid for p in estimators], 'driver': [driver.pid],
+                   'receiver': [os.getpid()]}
+        start = {pid: cpu_ticks(pid) for pids in watched.values() for pid in pids}
+        m0 = time.monotonic()
+        _sleep_until_ns(w1)
+        end = {pid: cpu_ticks(pid) for pids in watched.values() for pid in pids}
+        wall_s = time.monotonic() - m0
+        done = json.loads(_read_line(driver.stdout, 'done', driver))
+        time.sleep(1.0)   # estimates still in flight
+        pct = {pid: 100.0 * (end[pid] - start[pid]) / _CLK_TCK / wall_s for pid in start}
+
+        rows = [np.asarray(r, dtype=np.int64).reshape(-1, 4) for r in receiver.rows]
+        rows = [r[(r[:, 0] >= w0) & (r[:, 0] < w1)] for r in rows]
+        allrows = np.concatenate(rows)
+        samples = int(sum(done['counts']))
+        if allrows.shape[0] == 0:
+            print(f'error: no estimates received in the window; logs in {tmp}', file=sys.stderr)
+            return 1
+        lat = allrows[:, 1] - allrows[:, 0]
+        recv = allrows[:, 2] - allrows[:, 0]
+        cb = allrows[:, 3] - allrows[:, 0]
+        cpu = [pct[p] for p in watched['estimators']]
+        print(f'batteries: {args.batteries}')
+        print(f'rate_hz: {args.rate_hz:g}')
+        print(f'estimator: {args.estimator}')
+        print(f'seconds: {args.seconds:g}')
+        print(f'load_average_at_start: {" ".join(load_avg)}')
+        print(f'samples: {samples}')
+        print(f'estimates: {allrows.shape[0]}')
+        print(f'estimates_per_sample: {allrows.shape[0] / max(samples, 1):.4f}')
+        print(f'latency_p50_ms: {_ms(lat, 50):.3f}')
+        print(f'latency_p99_ms: {_ms(lat, 99):.3f}')
+        print(f'latency_max_ms: {lat.max() * 1e-6:.3f}')
+        print(f'receive_latency_p50_ms: {_ms(recv, 50):.3f}')
+        print(f'receive_latency_p99_ms: {_ms(recv, 99):.3f}')
+        print(f'receive_latency_max_ms: {recv.max() * 1e-6:.3f}')
+        print(f'callback_latency_p99_ms: {_ms(cb, 99):.3f}')
+        print('latency_p99_ms_per_battery: '
+              + ' '.join(f'{_ms(r[:, 1] - r[:, 0], 99):.3f}' if len(r) else 'nan'
+                         for r in rows))
+        print(f'cpu_per_battery_pct: {np.mean(cpu):.1f}')
+        print(f'cpu_per_battery_max_pct: {np.max(cpu):.1f}')
+        # When the estimators cannot keep up, their CPU share is whatever the machine gives
+        # them; the CPU per estimate they produced is then the figure that compares runs.
+        ticks = sum(end[p] - start[p] for p in watched['estimators'])
+        print(f'cpu_us_per_estimate: {ticks / _CLK_TCK / allrows.shape[0] * 1e6:.0f}')
+        print(f'driver_cpu_pct: {pct[driver.pid]:.1f}')
+        print(f'receiver_cpu_pct: {pct[os.getpid()]:.1f}')
+        print(f'driver_late_p99_ms: {done["late_p99_ms"]:.3f}')
+        met = _ms(lat, 99) <= TARGET_P99_MS and np.mean(cpu) <= TARGET_CPU_PCT
+        print(f'targets_met: {"yes" if met else "no"} '
+              f'(p99 <= {TARGET_P99_MS:g} ms, <= {TARGET_CPU_PCT:g} % of a core per battery)')
+        ok = True
+        return 0
+    finally:
+        _stop(procs)
+        if receiver is not None:
+            receiver.close()
+        if ok:
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            print(f'logs kept in {tmp}', file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n', 1)[0])
+    parser.add_argument('--seconds', type=float, default=20.0, help='measured window (s)')
+    parser.add_argument('--warmup', type=float, default=5.0, help='discarded first (s)')
+    parser.add_argument('--rate-hz', type=float, default=400.0, help='samples/s per battery')
+    parser.add_argument('--batteries', type=int, default=4)
+    parser.add_argument('--estimator', default='ekf')
+    parser.add_argument('--executor', default='single_threaded',
+                        help="the estimator's executor parameter (single_threaded or events)")
+    parser.add_argument('--profile', metavar='DIR', default='',
+                        help='run the estimators under cProfile, writing DIR/bN.prof')
+    parser.add_argument('--node-command', default='',
+                        help='run this instead of the installed estimator (to compare variants)')
+    parser.add_argument('--callback', action='store_true',
+                        help="time only the estimator's callback, in-process, over --seconds of "
+                        'samples (no DDS input)')
+    parser.add_argument('--driver', action='store_true', help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.driver:
+        return run_driver(args)
+    if args.callback:
+        return run_callback(args)
+    try:
+        return run_bench(args)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
