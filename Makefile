@@ -53,6 +53,7 @@ test-fast: setup
 # Speed figures as `name: value` lines (ratios against baselines run in the same process).
 bench: setup
 	$(PY) bench/bench.py
+	$(PY) bench/latency.py --executor events
 
 # Regenerate the shipped sample bag (needs only the project's own dependencies).
 bags: setup
