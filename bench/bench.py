@@ -12,6 +12,18 @@ as ratios, so the machine's speed cancels out:
 - `ukf_speedup_vs_filterpy`: filterpy's UKF driving our model's vectorized step, over ours.
 - `evaluate_samples_per_s`: `bhm-evaluate`'s core (EKF + prognoser every 10 s) over the sample
   flight, samples per second of wall time.
+- `ut_predict_speedup_vs_progpy`: one EOD prediction by ProgPy's `UnscentedTransformPredictor`
+  (its `BatteryCircuit`, 4 states: 9 sigma points, no load uncertainty, 1 s steps to EOD) over
+  ours (`predict_unscented`) on the same circuit mapped exactly, from the same state and
+  covariance, under the same piecewise current, fixed 1 s steps (`max_dt_s=None`) and no load
+  sigma points: 7 samples (2n + 1 for our 3 charges; ProgPy's thermal state makes its 9).
+  `ut_predict_full_us` is ours with the load's 3 sigma points as well (21 samples; paper
+  002's 27 are 9 x 3 for a 4-state model), `ut_predict_eod_diff_s` our mean EOD minus ProgPy's
+  (ProgPy's EOD is the first whole step past the cut-off, ours interpolated in the step).
+- `prognoser_4_batteries_cpu_pct`: the `Prognoser` (the node's default methods, no flight plan)
+  over the sample flight's EKF estimates: the CPU time of one prediction update plus that of
+  the 10 Hz updates in between, per second, times four batteries at a 1 s period, in % of one
+  core.
 
 ProgPy's filter carries the model's thermal state and output as well (4 states, 2 outputs);
 ours filters the 3 charges on the voltage: the ratio includes that difference in work.
@@ -27,7 +39,11 @@ import numpy as np
 
 from bhm_nodes.core.battery import Battery, FilterTuning, load_battery
 from bhm_nodes.core.estimators import make_estimator
+from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, KIND_CURRENT
 from bhm_nodes.core.models import BatteryModel, NasaCircuitModel
+from bhm_nodes.core.prediction import predict_unscented
+from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig
+from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
 from bhm_nodes.evaluate import EvaluationConfig, evaluate
 from bhm_nodes.io import read_recording
 from bhm_nodes.paths import packaged_battery_file, sample_bag
@@ -86,6 +102,82 @@ def estimator_cost(name: str, model: BatteryModel, tuning: FilterTuning, x0: np.
             est.step(dt_s, i, v, i)
         return len(current)
     return best_of(3, run)
+
+
+# The load of the UT prediction bench: (until s, current A) for ProgPy's default cell, then the
+# last current until EOD (about 2400 s from full charge).
+UT_LOAD = ((600.0, 4.0), (1200.0, 2.0), (math.inf, 3.0))
+UT_STATE_STD = (1.0, 50.0, 1.0, 1.0)      # tb (K), qb, qcp, qcs (C): ProgPy's state order
+
+
+def ut_load_plan() -> FlightPlan:
+    """`UT_LOAD` as our flight plan (current legs, the last repeated)."""
+    legs, start = [], 0.0
+    for end, current in UT_LOAD:
+        duration = end - start if math.isfinite(end) else 1.0
+        legs.append(FlightLeg(duration_s=duration, kind=KIND_CURRENT, value=current))
+        start = end
+    return FlightPlan(legs=tuple(legs), uncertainty=0.0, after_last_leg='repeat')
+
+
+def ut_predict_costs(model: NasaCircuitModel, params: dict) -> dict[str, float]:
+    """Best time of one UT prediction: ProgPy's, ours like for like, ours with load points."""
+    from progpy.models import BatteryCircuit
+    from progpy.predictors import UnscentedTransformPredictor
+    from progpy.uncertain_data import MultivariateNormalDist
+
+    pp = BatteryCircuit()
+    x0 = pp.initialize()
+    keys = list(x0.keys())
+    mean = np.array([float(np.squeeze(x0[k])) for k in keys])
+    cov = np.diag(np.square(UT_STATE_STD))
+
+    def current_at(t: float, x: object = None) -> object:
+        return pp.InputContainer({'i': next(i for end, i in UT_LOAD if t < end)})
+
+    progpy_eod = []
+
+    def run_progpy() -> int:
+        predictor = UnscentedTransformPredictor(pp)
+        result = predictor.predict(MultivariateNormalDist(keys, mean, cov), current_at, dt=1.0,
+                                   events=['EOD'], horizon=20000.0)
+        progpy_eod.append(float(result.time_of_event.mean['EOD']))
+        return 1
+
+    plan = ut_load_plan()
+    ours_eod = []
+
+    def run_ours(uncertainty: float) -> int:
+        dist = predict_unscented(model, mean[1:], cov[1:, 1:], plan, t_s=0.0,
+                                 v_eod_v=params['VEOD'], uncertainty=uncertainty, dt_s=1.0,
+                                 horizon_s=20000.0, max_dt_s=None)
+        ours_eod.append(dist.eod_mean_s)
+        return 1
+
+    costs = {'progpy': best_of(2, run_progpy), 'ours': best_of(3, lambda: run_ours(0.0))}
+    costs['eod_diff_s'] = ours_eod[-1] - progpy_eod[-1]
+    costs['full'] = best_of(3, lambda: run_ours(0.3))
+    return costs
+
+
+def prognoser_cpu_fraction() -> float:
+    """Seconds of CPU per second of flight of one battery's `Prognoser` at a 1 s period."""
+    battery = load_battery(packaged_battery_file())
+    recording = read_recording(sample_bag())
+    tracker = SocTracker(battery, TrackerConfig())
+    estimates = [e for e in map(tracker.update, recording.samples())
+                 if isinstance(e, SocEstimate)]
+    prognoser = Prognoser(battery, PrognoserConfig(period_s=10.0))
+    predicting, between = [], []
+    # CPU time of this process, not wall time: on a shared machine the wait for a core is not
+    # a cost of the prognoser.
+    for estimate in estimates:
+        start = time.process_time()
+        made = prognoser.update(estimate)
+        (predicting if made else between).append(time.process_time() - start)
+    rate_hz = (len(estimates) - 1) / (estimates[-1].t_s - estimates[0].t_s)
+    # At a 1 s period: one predicting update and the others of that second.
+    return float(np.mean(predicting) + (rate_hz - 1.0) * np.mean(between))
 
 
 def main() -> int:
@@ -148,6 +240,15 @@ def main() -> int:
     per_sample = best_of(1, lambda: len(evaluate(recording, battery,
                                                  EvaluationConfig()).estimates))
     print(f'evaluate_samples_per_s: {1.0 / per_sample:.0f}')
+
+    ut = ut_predict_costs(model, params)
+    print(f'progpy_ut_predict_us: {1e6 * ut["progpy"]:.0f}')
+    print(f'ut_predict_us: {1e6 * ut["ours"]:.0f}')
+    print(f'ut_predict_full_us: {1e6 * ut["full"]:.0f}')
+    print(f'ut_predict_eod_diff_s: {ut["eod_diff_s"]:.1f}')
+    print(f'ut_predict_speedup_vs_progpy: {ut["progpy"] / ut["ours"]:.1f}')
+    print(f'ut_predict_full_speedup_vs_progpy: {ut["progpy"] / ut["full"]:.1f}')
+    print(f'prognoser_4_batteries_cpu_pct: {400.0 * prognoser_cpu_fraction():.1f}')
     return 0
 
 

@@ -89,6 +89,26 @@ class BatteryModel(Protocol):
         """Return d voltage / d x, shape `(..., n)`."""
 
 
+class SteppingModel(BatteryModel, Protocol):
+    """A `BatteryModel` that also advances many states and observes the result in one call.
+
+    The simulators' hot path (`bhm_nodes.core.prediction`): one step of all rows followed by
+    `source_and_resistance` and `soc` of the new states, with the same values, computing what
+    they share once. Optional: the simulators fall back to the three calls without it.
+    """
+
+    def step_and_observe(self, x: FloatArray, current_a: FloatArray, dt_s: float, *,
+                         source_v: FloatArray | None = None, soc: FloatArray | None = None
+                         ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
+        """Return `(x', e', r', soc')`: `step(x, i, dt)`, `source_and_resistance(x')`, `soc(x')`.
+
+        `x` is a validated float array `(m, n)`, `current_a` `(m,)`, `dt_s` a float. `source_v`
+        and `soc`, when given, must be `source_and_resistance(x)[0]` and `soc(x)` (the last
+        call's `e'` and `soc'`): a model whose step needs them reuses them. `r'` may be a
+        float where it is the same for every row.
+        """
+
+
 class SingleStateModel(BatteryModel, Protocol):
     """A `BatteryModel` that also evaluates one state on plain floats, for the filters.
 
@@ -304,6 +324,11 @@ def _rc_value_one(v: float, i: float, dt: float, table_r: _SocTable, table_c: _S
 _FEW_ROWS = 9
 
 
+# `step_and_observe` of up to this many rows (each with its own current) runs row by row on
+# floats: about 2-3 microseconds per row against 40 numpy calls for any number of rows.
+_FEW_SIM_ROWS = 16
+
+
 def _number(v: ArrayLike) -> bool:
     """Whether `v` is a single number: a Python or numpy scalar, or a 0-d array."""
     return isinstance(v, (float, int, np.number)) or (isinstance(v, np.ndarray) and v.ndim == 0)
@@ -398,6 +423,33 @@ class _SocFirstState:
     def soc(self, x: FloatArray) -> FloatArray:
         """Return the SOC of each state (the first state)."""
         return np.asarray(x, dtype=float)[..., 0]
+
+    def step(self, x: FloatArray, current_a: ArrayLike, dt_s: ArrayLike) -> FloatArray:
+        raise NotImplementedError
+
+    def step_and_observe(self, x: FloatArray, current_a: FloatArray, dt_s: float, *,
+                         source_v: FloatArray | None = None, soc: FloatArray | None = None
+                         ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
+        """`SteppingModel.step_and_observe`: the step does not need `source_v` or `soc`.
+
+        A few rows go through the float kernels (`_step_floats`, and `_voltage_floats` at zero
+        current for the source), which give the array methods' values.
+        """
+        if x.ndim == 2 and x.shape[0] <= _FEW_SIM_ROWS:
+            step, volt, r0_at = self._step_floats, self._voltage_floats, self._r0.value_at
+            states: list[float] = []
+            sources, resistances = [], []
+            dt = float(dt_s)
+            for row, i in zip(x.tolist(), current_a.tolist()):
+                nxt = step(*row, i, dt)
+                states.extend(nxt)
+                sources.append(volt(*nxt, 0.0))
+                resistances.append(r0_at(nxt[0]))
+            x_next = np.array(states).reshape(x.shape)
+            return x_next, np.array(sources), np.array(resistances), x_next[:, 0]
+        x_next = self.step(x, current_a, dt_s)
+        s = x_next[..., 0]
+        return x_next, self._source(x_next), self._r0.value_b(s), s
 
     def soc_gradient(self, x: FloatArray) -> FloatArray:
         """Return d soc / d x = [1, 0, ...]."""
@@ -1039,6 +1091,98 @@ class NasaCircuitModel:
         a_s = _decay(dt, tau_s)
         return _stack(qb - ib * dt, a_cp * x[..., 1] + tau_cp * (1.0 - a_cp) * ib,
                       a_s * x[..., 2] + tau_s * (1.0 - a_s) * ib)
+
+    def step_and_observe(self, x: FloatArray, current_a: FloatArray, dt_s: float, *,
+                         source_v: FloatArray | None = None, soc: FloatArray | None = None
+                         ) -> tuple[FloatArray, FloatArray, float, FloatArray]:
+        """`SteppingModel.step_and_observe`: `step`'s operations, then `_source` and `soc`.
+
+        The step needs the source and the SOC of `x`, which the previous call returned for
+        its `x'` (`source_v`, `soc`): passing them saves recomputing `Cb`, `Ccp` and the
+        source. With `ccp1_f = 0` the constant `Ccp` is the float `ccp0_f`, which `_ccp`'s
+        `ccp0 + 0 sc` equals for every finite (clipped) SOC, and a NaN SOC gives NaN either
+        way. `r'` is 0.0 (no instantaneous ohmic drop).
+        """
+        if x.ndim == 2 and x.shape[0] <= _FEW_SIM_ROWS:
+            return self._step_and_observe_rows(x, current_a, float(dt_s), source_v, soc)
+        qmax, cmax, cs, tau_s = self.qmax_c, self.cmax_c, self.cs_f, self.rs_ohm * self.cs_f
+        qb, qcp, qcs = x[..., 0], x[..., 1], x[..., 2]
+        const = self._ccp_constant
+        s = 1.0 - (qmax - qb) / cmax if soc is None else soc
+        if source_v is None:
+            sc = _clip01(s)
+            ccp = self.ccp0_f if const else self._ccp(sc)
+            source_v = qb / self._cb(sc) - qcp / ccp - qcs / cs
+        ib = current_a + source_v / self.rp_ohm
+        sm = _clip01(s - current_a * dt_s / (2.0 * cmax))
+        rcp = self._rcp(sm)
+        tau_cp = rcp * self.ccp0_f if const else rcp * self._ccp(sm)
+        a_cp = np.exp(-dt_s / tau_cp)
+        a_s = _exp_decay(dt_s, tau_s)
+        out = np.empty(x.shape)
+        qb1 = out[..., 0]
+        qcp1 = out[..., 1]
+        qcs1 = out[..., 2]
+        np.subtract(qb, ib * dt_s, out=qb1)
+        np.add(a_cp * qcp, tau_cp * (1.0 - a_cp) * ib, out=qcp1)
+        np.add(a_s * qcs, tau_s * (1.0 - a_s) * ib, out=qcs1)
+        s1 = 1.0 - (qmax - qb1) / cmax
+        sc1 = _clip01(s1)
+        ccp1 = self.ccp0_f if const else self._ccp(sc1)
+        e1 = qb1 / self._cb(sc1) - qcp1 / ccp1 - qcs1 / cs
+        return out, e1, 0.0, s1
+
+    def _step_and_observe_rows(self, x: FloatArray, current_a: FloatArray, dt: float,
+                               source_v: FloatArray | None, soc: FloatArray | None
+                               ) -> tuple[FloatArray, FloatArray, float, FloatArray]:
+        """`step_and_observe` row by row on floats, the exponentials one numpy call for all.
+
+        The same operations in the same order as the array version (numpy's `exp` on an array
+        gives what it gives on each number, as the float kernels rely on).
+        """
+        (qmax, cmax, cb0, cb1, cb2, cb3, const, ccp0, ccp1, ccp2, cs, rp, rcp0, rcp1, rcp2,
+         tau_s) = self._floats
+        rows = x.tolist()
+        currents = current_a.tolist()
+        ss = ([1.0 - (qmax - row[0]) / cmax for row in rows] if soc is None
+              else soc.tolist())
+        es = ([self._voltage_floats(*row, 0.0) for row in rows] if source_v is None
+              else source_v.tolist())
+        half = 2.0 * cmax
+        sm = [s - i * dt / half for s, i in zip(ss, currents)]
+        sm = [0.0 if v < 0.0 else 1.0 if v > 1.0 else v for v in sm]
+        erp = np.exp([rcp2 * v for v in sm]).tolist()
+        if const:
+            tau = [(rcp0 + rcp1 * e) * ccp0 for e in erp]
+        else:
+            ecp = np.exp([ccp2 * v for v in sm]).tolist()
+            tau = [(rcp0 + rcp1 * e) * (ccp0 + ccp1 * c) for e, c in zip(erp, ecp)]
+        a_cp = np.exp([-dt / t for t in tau]).tolist()
+        a_s = _exp_decay(dt, tau_s)
+        g_s = tau_s * (1.0 - a_s)
+        states: list[float] = []
+        socs, scs, sources = [], [], []
+        for (qb, qcp, qcs), i, e, t, a in zip(rows, currents, es, tau, a_cp):
+            ib = i + e / rp
+            qb1 = qb - ib * dt
+            qcp1 = a * qcp + t * (1.0 - a) * ib
+            qcs1 = a_s * qcs + g_s * ib
+            states.extend((qb1, qcp1, qcs1))
+            s1 = 1.0 - (qmax - qb1) / cmax
+            socs.append(s1)
+            sc = 0.0 if s1 < 0.0 else 1.0 if s1 > 1.0 else s1
+            if const:   # the source now; else once the exponentials of `Ccp` are known
+                cb = cb0 + sc * (cb1 + sc * (cb2 + sc * cb3))
+                sources.append(qb1 / cb - qcp1 / ccp0 - qcs1 / cs)
+            else:
+                scs.append(sc)
+        if not const:
+            ccps = (ccp0 + ccp1 * np.exp(np.multiply(ccp2, scs))).tolist()
+            for k, (sc, ccp) in enumerate(zip(scs, ccps)):
+                qb1, qcp1, qcs1 = states[3 * k:3 * k + 3]
+                cb = cb0 + sc * (cb1 + sc * (cb2 + sc * cb3))
+                sources.append(qb1 / cb - qcp1 / ccp - qcs1 / cs)
+        return np.array(states).reshape(x.shape), np.array(sources), 0.0, np.array(socs)
 
     def state_jacobian(self, x: FloatArray, current_a: ArrayLike, dt_s: ArrayLike) -> FloatArray:
         """Return d step / d x, analytic (the SOC dependence of the coefficients included)."""

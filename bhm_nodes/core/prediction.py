@@ -15,9 +15,11 @@ combination until EOD. The weighted EOD samples give the distribution (mean, med
   100 s (`recent_mean_load_plan`), predicted with the unscented transform over the state.
   (Paper 001's SOC-slope extrapolation is `bhm_nodes.core.prognostics`.)
 
-All samples are simulated together (rows are samples): one `model.step`, one
-`model.source_and_resistance` and one `model.soc` call per time step for all the rows still
-discharging, whatever their number. A power leg is solved for the current at every step
+All samples are simulated together (rows are samples): one call per time step for all the rows
+still discharging, whatever their number: the model's `step_and_observe`
+(`models.SteppingModel`: the step, then the source, resistance and SOC of the new states, with
+the values of `step`, `source_and_resistance` and `soc` and what they share computed once), or
+those three calls for a model without it. A power leg is solved for the current at every step
 (`i = P/v`, as `models.current_for_power`, from the `(e, r)` already computed for the voltage);
 a current leg is applied as it is. EOD is the first time the terminal voltage reaches `v_eod_v`
 or the SOC `soc_floor`, whichever comes first; the crossing is interpolated linearly inside the
@@ -30,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 from statistics import NormalDist
+from typing import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -172,7 +175,8 @@ class EodSimulation:
         return np.isfinite(self.time_to_eod_s)
 
 
-def _power_current(e: FloatArray, r: FloatArray, power_w: FloatArray) -> FloatArray:
+def _power_current(e: FloatArray, r: FloatArray | float,
+                   power_w: FloatArray) -> FloatArray:
     """`models.current_for_power` on an `(e, r)` already computed: NaN where P is undeliverable.
 
     The smaller root of `(e - r i) i = P`, written `2P / (e + sqrt(e^2 - 4 r P))` to stay exact
@@ -184,7 +188,24 @@ def _power_current(e: FloatArray, r: FloatArray, power_w: FloatArray) -> FloatAr
     return np.where(ok, 2.0 * power_w / denominator, np.nan)
 
 
-def _margin(e: FloatArray, r: FloatArray, current: FloatArray, v_eod_v: float) -> FloatArray:
+def _stepper(model: BatteryModel) -> Callable[..., tuple[FloatArray, FloatArray,
+                                                          FloatArray | float, FloatArray]]:
+    """The model's `step_and_observe` (`models.SteppingModel`), or the three calls it fuses."""
+    fused = getattr(model, 'step_and_observe', None)
+    if fused is not None:
+        return fused  # type: ignore[no-any-return]
+
+    def step_and_observe(x: FloatArray, current_a: FloatArray, dt_s: float, *,
+                         source_v: FloatArray | None = None, soc: FloatArray | None = None
+                         ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
+        x_next = model.step(x, current_a, dt_s)
+        e, r = model.source_and_resistance(x_next)
+        return x_next, e, r, model.soc(x_next)
+    return step_and_observe
+
+
+def _margin(e: FloatArray, r: FloatArray | float, current: FloatArray,
+            v_eod_v: float) -> FloatArray:
     """Terminal voltage minus the cut-off; -inf where the current is NaN (collapsed)."""
     margin = e - r * current - v_eod_v          # NaN propagates silently (no warning)
     return np.where(np.isnan(current), -np.inf, margin)
@@ -271,16 +292,20 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
     j = 0
     end_j = leg_end(0)
     power, load = leg_load(0, mult)
+    step_and_observe = _stepper(model)
     e, r = model.source_and_resistance(x)
     i = _power_current(e, r, load) if power else load
     dv = _margin(e, r, i, v_eod_v)
-    ds = model.soc(x) - soc_floor
+    soc = model.soc(x)
+    ds = soc - soc_floor
     done = (dv <= 0) | (ds <= 0)
     time_to_eod[done] = 0.0
     code[done] = np.where(dv[done] <= 0, _VOLTAGE, _SOC)
     keep = ~done
     rows = np.flatnonzero(keep)
     xa, ia, dva, dsa, mult_a, load = x[keep], i[keep], dv[keep], ds[keep], mult[keep], load[keep]
+    # The source and SOC of the rows' states, for a model whose step needs them.
+    ea, soca = e[keep], soc[keep]
 
     t = 0.0
     n_steps = 0
@@ -288,10 +313,11 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
     while rows.size and t < horizon_s:
         h = min(h_next, end_j - t, horizon_s - t)
         t1 = end_j if h == end_j - t else t + h
-        x1 = model.step(xa, ia, h)
-        e, r = model.source_and_resistance(x1)
-        ds1 = model.soc(x1) - soc_floor
-        dv_cont = e - r * ia - v_eod_v            # end of the step, same (finite) current
+        x1, e, r, soc1 = step_and_observe(xa, ia, h, source_v=ea, soc=soca)
+        ds1 = soc1 - soc_floor
+        # End of the step, same (finite) current; `r * ia` is exactly 0 for a float r = 0.
+        dv_cont = (e - v_eod_v if type(r) is float and r == 0.0
+                   else e - r * ia - v_eod_v)
         changed = False
         while t1 >= end_j - 1e-9 * max(1.0, abs(end_j)):
             t1 = end_j
@@ -303,7 +329,7 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
         i1 = _power_current(e, r, load) if power else load
         dv1 = _margin(e, r, i1, v_eod_v) if (power or changed) else dv_cont
         in_step = (dv_cont <= 0) | (ds1 <= 0)
-        ended = in_step | (dv1 <= 0)
+        ended = in_step | (dv1 <= 0) if dv1 is not dv_cont else in_step
         if ended.any():
             with np.errstate(divide='ignore', invalid='ignore'):
                 fv = np.where(dv_cont <= 0, dva / (dva - dv_cont), np.inf)
@@ -318,10 +344,11 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
             x1, i1, dv1, ds1 = x1[keep], i1[keep], dv1[keep], ds1[keep]
             dv_cont, dva, dsa = dv_cont[keep], dva[keep], dsa[keep]
             mult_a, load = mult_a[keep], load[keep]
+            e, soc1 = e[keep], soc1[keep]
         if adaptive and rows.size:
             h_next = dt_s if changed else _adaptive_step(dva, dv_cont, dv1, dsa, ds1, t1 - t,
                                                          dt_s, float(max_dt_s))
-        xa, ia, dva, dsa = x1, i1, dv1, ds1
+        xa, ia, dva, dsa, ea, soca = x1, i1, dv1, ds1, e, soc1
         t = t1
         n_steps += 1
     return EodSimulation(time_to_eod_s=time_to_eod,

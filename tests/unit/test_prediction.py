@@ -358,11 +358,14 @@ def test_already_at_eod(thevenin: Battery) -> None:
 class CountingModel:
     """A model wrapper counting the calls the time loop makes."""
 
-    def __init__(self, model: BatteryModel) -> None:
+    def __init__(self, model: BatteryModel, *, fused: bool = True) -> None:
         self.model = model
-        self.calls = {'step': 0, 'source_and_resistance': 0, 'soc': 0}
+        self.fused = fused
+        self.calls = {'step': 0, 'source_and_resistance': 0, 'soc': 0, 'step_and_observe': 0}
 
     def __getattr__(self, name: str) -> Any:
+        if name == 'step_and_observe' and not self.fused:
+            raise AttributeError(name)
         attr = getattr(self.model, name)
         if name in self.calls:
             def counted(*args: Any, **kwargs: Any) -> Any:
@@ -377,11 +380,18 @@ def test_one_model_call_per_step_for_all_samples(edge: Battery) -> None:
     x = edge.model.initial_state(1.0)
     p = np.diag([140.0 ** 2, 5.0 ** 2, 0.5 ** 2])
     for predict, kwargs in ((predict_unscented, {}), (predict_monte_carlo, {'n_samples': 200})):
+        # The model's fused step (`models.SteppingModel`) once per step, after one look at the
+        # starting states; without it, the three calls it fuses, with the same results.
         counting = CountingModel(edge.model)
         res = predict(counting, x, p, plan, t_s=0.0, v_eod_v=17.0, **kwargs)
         assert res.n_steps > 1000
-        assert counting.calls == {'step': res.n_steps, 'source_and_resistance': res.n_steps + 1,
-                                  'soc': res.n_steps + 1}
+        assert counting.calls == {'step': 0, 'source_and_resistance': 1, 'soc': 1,
+                                  'step_and_observe': res.n_steps}
+        plain = CountingModel(edge.model, fused=False)
+        res_plain = predict(plain, x, p, plan, t_s=0.0, v_eod_v=17.0, **kwargs)
+        assert plain.calls == {'step': res.n_steps, 'source_and_resistance': res.n_steps + 1,
+                               'soc': res.n_steps + 1, 'step_and_observe': 0}
+        np.testing.assert_array_equal(res_plain.eod_samples_s, res.eod_samples_s)
 
 
 def test_adaptive_steps_stay_close_to_one_second_steps(edge: Battery) -> None:

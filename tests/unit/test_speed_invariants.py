@@ -18,8 +18,7 @@ from numpy.typing import NDArray
 import pytest
 
 from bhm_nodes.core.battery import FilterTuning, load_battery
-from bhm_nodes.core.estimators import (ESTIMATOR_NAMES, UnscentedKalmanFilter, guarded_cholesky,
-                                       make_estimator)
+from bhm_nodes.core.estimators import UnscentedKalmanFilter, guarded_cholesky, make_estimator
 from bhm_nodes.core.models import BatteryModel, NasaCircuitModel, Rc2Model, TheveninModel
 from bhm_nodes.core.ocv import PolynomialOcv, TableOcv
 from bhm_nodes.paths import packaged_battery_file, share_file
@@ -36,6 +35,9 @@ EDGE540T = {
     'rcp2': -61.9, 'ccp0_f': 2689.0, 'ccp1_f': -2285.0, 'ccp2': -0.73, 'rp_ohm': 1.0e4,
 }
 CHECKPOINTS = 8     # SOC samples pinned per trace, evenly spread
+UAV_TUNING_AT_PINNING = FilterTuning(initial_std=(0.05, 0.05, 0.05),
+                                     process_noise_density=(2.0e-8, 1.0e-4, 1.0e-4),
+                                     voltage_noise_std_v=0.05, current_noise_std_a=0.5)
 
 
 @dataclass(frozen=True)
@@ -115,7 +117,9 @@ def scenarios() -> dict[str, Scenario]:
         'thevenin_tables_full': _scenario(_thevenin_tables(), tuning2, seed=3, n=300, dt=1.0,
                                           levels_a=(-6.0, -2.0), soc_truth=0.97,
                                           soc_filter=0.99),
-        'rc2_pack': _scenario(uav.model, uav.tuning, seed=4, n=600, dt=1.0,
+        # The file's model with the tuning it had when the pins were recorded (the pins are
+        # about the code's arithmetic, not about the file's tuning, which may be revised).
+        'rc2_pack': _scenario(uav.model, UAV_TUNING_AT_PINNING, seed=4, n=600, dt=1.0,
                               levels_a=(40.0, 120.0), soc_truth=0.95, soc_filter=1.0),
         'rc2_tables': _scenario(_rc2_tables(), tuning3, seed=5, n=600, dt=irregular,
                                 levels_a=(2.0, 12.0), soc_truth=0.6, soc_filter=0.5,
@@ -187,8 +191,11 @@ def models() -> dict[str, BatteryModel]:
 
 SCENARIO_NAMES = ('thevenin_pack', 'thevenin_tables_empty', 'thevenin_tables_full', 'rc2_pack',
                   'rc2_tables', 'nasa_edge540t', 'nasa_low_soc', 'thevenin_indefinite_p0')
+# The estimators that existed before the speed work, hence pinned (the joint estimators came
+# later: they have their own tests).
+PINNED_ESTIMATORS = ('cc', 'ekf', 'ukf')
 RUNS = [(key, name) for key in SCENARIO_NAMES
-        for name in (('ukf',) if key == 'thevenin_indefinite_p0' else ESTIMATOR_NAMES)]
+        for name in (('ukf',) if key == 'thevenin_indefinite_p0' else PINNED_ESTIMATORS)]
 
 
 @pytest.fixture(scope='module')
@@ -283,7 +290,7 @@ def test_filters_agree_through_the_array_methods(built_scenarios: dict[str, Scen
     plain = Scenario(_ArrayMethodsOnly(scenario.model), *(  # type: ignore[arg-type]
         getattr(scenario, f) for f in ('tuning', 'x0', 'p0', 'dt_s', 'current_a', 'voltage_v',
                                        'output_current_a')))
-    for name in ESTIMATOR_NAMES:
+    for name in PINNED_ESTIMATORS:
         got, want = run(plain, name), run(scenario, name)
         np.testing.assert_allclose(got['soc'], want['soc'], rtol=0.0, atol=1e-13)
         np.testing.assert_allclose(got['p'], want['p'], rtol=1e-12, atol=0.0)
@@ -869,3 +876,28 @@ PINNED_PROBES: dict[str, dict[str, Any]] = {
         ],
     },
 }
+
+
+@pytest.mark.parametrize('key', sorted(models()) + ['nasa_constant_ccp'])
+def test_step_and_observe_equals_its_three_calls(key: str) -> None:
+    """The simulators' fused step: `step`, `source_and_resistance` and `soc`, bit for bit.
+
+    On floats (up to `_FEW_SIM_ROWS` rows) and on arrays, with and without the source and SOC
+    of the previous call, across the clamped SOC ends and for several steps.
+    """
+    model = (dataclasses.replace(NasaCircuitModel(**EDGE540T), ccp1_f=0.0)
+             if key == 'nasa_constant_ccp' else models()[key])
+    x, current, _ = _probe_states(model, 24, 3)
+    for dt in (1.0, 0.1, 7.0):
+        for k in (1, 7, 16, 17, 24):
+            want_x = model.step(x[:k], current[:k], dt)
+            want_e, want_r = model.source_and_resistance(want_x)
+            want_s = model.soc(want_x)
+            e0, _ = model.source_and_resistance(x[:k])
+            for kwargs in ({}, {'source_v': e0, 'soc': model.soc(x[:k])}):
+                got_x, got_e, got_r, got_s = model.step_and_observe(  # type: ignore[attr-defined]
+                    x[:k], current[:k], dt, **kwargs)
+                np.testing.assert_array_equal(got_x, want_x)
+                np.testing.assert_array_equal(got_e, want_e)
+                np.testing.assert_array_equal(np.broadcast_to(got_r, want_r.shape), want_r)
+                np.testing.assert_array_equal(got_s, want_s)
