@@ -24,7 +24,7 @@ assumptions:
   - >-
     Limits: EOD is the SOC floor of 20 % (paper 001, section 2.5). The voltage limit 14.0 V (2.0 V per cell) is a safety floor only, set below the about 15 V this model shows under the 86.6 A mean current of the delivery mission at 20 % SOC, so that the SOC floor, as in the paper, ends the discharge; the paper gives no voltage cut-off. v_max 26.3 V is above 7 x 3.749 V, the OCV at SOC 1.
   - >-
-    Filter tuning (the paper gives none): initial std 0.05 for SOC (paper 001 starts the truth at 95 % and the filters at 100 %) and 0.05 V per polarization voltage; process noise 2e-8 per second for SOC (paper 000 eq 15, taken per second) and 1e-4 V^2/s per branch; voltage noise 0.05 V (a typical drone power module); current noise 0.5 A (0.5 % of a 100 A Hall sensor).
+    Filter tuning (the paper gives none), each number derived, none fitted to a mission: initial std 0.05 for SOC (paper 001 starts the truth at 95 % and the filters at 100 %) and 0.05 V per polarization voltage. Voltage noise 0.2 V: the sensor's few tens of mV plus the model's own voltage error, about 25 mV per cell for an identified 2RC model under drone loads (bhm-identify on the real LG HG2, README), x 7 cells; with 0.05 V (the sensor alone) the EKF trusts its first linearization at the steep top of the OCV table and keeps 2.6 % of paper 001's 5 % initial error on the delivery mission (1.3 % with 0.2 V). SOC process noise 3e-7 per second: a 3 % capacity error at a 2C drone current drifts the SOC by 1.75e-5 per second, (1.75e-5)^2 x 1000 s of flight. Polarization process noise 2 sigma^2 / tau per branch (a random walk that stays within sigma over the branch's time constant), with sigma = 10 % of Rj x 67 A (2C) = 0.148 V: 6.6e-5 V^2/s (tau1 668 s) and 1.6e-4 V^2/s (tau2 270 s). Current noise 0.5 A (0.5 % of a 100 A Hall sensor). bench/validate_paper001.py measures the result (README).
 pack:
   series: 7
   parallel: 8
@@ -53,6 +53,6 @@ limits:
   soc_floor: 0.2
 filter:
   initial_std: [0.05, 0.05, 0.05]                   # soc (fraction), v1_v (V), v2_v (V)
-  process_noise_density: [2.0e-8, 1.0e-4, 1.0e-4]  # soc^2/s, V^2/s, V^2/s
-  voltage_noise_std_v: 0.05
+  process_noise_density: [3.0e-7, 6.6e-5, 1.6e-4]  # soc^2/s, V^2/s, V^2/s (see assumptions)
+  voltage_noise_std_v: 0.2                          # sensor + model error (see assumptions)
   current_noise_std_a: 0.5
