@@ -43,7 +43,7 @@ from bhm_nodes.core.models import BatteryModel
 
 FloatArray = NDArray[np.float64]
 
-BOUNDS = ('std', 'quantile')
+BOUNDS = ('std', 'quantile', 'sigma')
 LOAD_SIGMA = ('shared', 'per_leg')
 CRITERIA = ('none', 'voltage', 'soc')   # index = the code used inside the simulation loop
 _NONE, _VOLTAGE, _SOC = 0, 1, 2
@@ -125,6 +125,12 @@ def _check_estimate(model: BatteryModel, x: ArrayLike,
         msg = 'the state and its covariance must be finite'
         raise ValueError(msg)
     return xa, 0.5 * (pa + pa.T)
+
+
+def state_sigma_scale(n: int, alpha: float = 1.0, kappa: float | None = None) -> float:
+    """How many standard deviations `state_sigma_points` puts its points from the mean."""
+    k = max(3.0 - n, 0.0) if kappa is None else float(kappa)
+    return alpha * math.sqrt(n + k)
 
 
 def state_sigma_points(model: BatteryModel, x: ArrayLike, p: ArrayLike, *, alpha: float = 1.0,
@@ -398,9 +404,12 @@ class EodDistribution:
     the UT predictor). Bounds (`bounds`, of probability `bounds_probability` p):
     `'std'`: `mean +/- z std` with `z` the two-sided normal quantile of p (1.96 for 0.95), the
     lower bound clipped at `t_s`; `'quantile'`: the weighted `(1 - p)/2` and `(1 + p)/2`
-    quantiles of the samples. The median is the weighted 0.5 quantile. When some samples reach
-    no EOD within the horizon, the mean, std and upper bound are inf and the median and lower
-    bound are the weighted quantiles with those samples at inf, for either `bounds`.
+    quantiles of the samples; `'sigma'` (unscented predictions only): each input's sigma points
+    scaled to the p-interval of that input, one-sided, combined as root-sum-square
+    (`sigma_point_bounds`), so a skewed EOD keeps a skewed interval. The median is the weighted
+    0.5 quantile. When some samples reach no EOD within the horizon, the mean, std and upper
+    bound are inf and the median and lower bound are the weighted quantiles with those samples
+    at inf, for every `bounds`.
     `criterion` is what ends the nominal sample (mean state, mean load).
     """
 
@@ -479,9 +488,40 @@ class EodDistribution:
         return self.n_reached > 0
 
 
+def sigma_point_bounds(eod: FloatArray, n_state_points: int, state_scale: float,
+                       load_scale: float) -> tuple[float, float]:
+    """Lower and upper bound of unscented EOD samples, input by input.
+
+    `eod` holds the samples of `predict_unscented`, row `i * n_l + j` for state point `i` and
+    load point `j` (both with the centre first, then the `+` points, then the `-` points). For
+    each input, the EOD change from the centre sample at its two points, taken along that input
+    alone (the other at its centre), is scaled to that input's p-interval (`state_scale`,
+    `load_scale`: the interval's half-width over the sigma point's offset); the largest rise and
+    the largest fall of each input add up as root-sum-square. Exact for a linear response to a
+    Gaussian state; follows the skew of a nonlinear one (a high load ends early by the voltage,
+    a low one late by the SOC floor), which `mean +/- z std` cannot.
+    """
+    grid = eod.reshape(n_state_points, -1)
+    centre = grid[0, 0]
+    rise = fall = 0.0
+    for pair, scale in ((_pairs(grid[:, 0]), state_scale), (_pairs(grid[0, :]), load_scale)):
+        for up, down in pair:
+            d = np.array([up, down]) - centre
+            rise += (scale * max(float(d.max()), 0.0)) ** 2
+            fall += (scale * max(float(-d.min()), 0.0)) ** 2
+    return centre - math.sqrt(fall), centre + math.sqrt(rise)
+
+
+def _pairs(points: FloatArray) -> list[tuple[float, float]]:
+    """(plus, minus) values of each dimension of a symmetric sigma-point set, centre first."""
+    n = (len(points) - 1) // 2
+    return [(float(points[1 + k]), float(points[1 + n + k])) for k in range(n)]
+
+
 def summarize_eod(t_s: float, time_to_eod_s: ArrayLike, weights: ArrayLike,
                   criteria: tuple[str, ...], *, method: str, criterion: str, horizon_s: float,
                   bounds: str = 'std', bounds_probability: float = 0.95,
+                  sigma_bounds: tuple[float, float] | None = None,
                   n_simulations: int | None = None, n_steps: int = 0,
                   future_power_w: float = math.nan,
                   future_current_a: float = math.nan) -> EodDistribution:
@@ -505,6 +545,13 @@ def summarize_eod(t_s: float, time_to_eod_s: ArrayLike, weights: ArrayLike,
         if bounds == 'std':
             z = NormalDist().inv_cdf(hi_q)
             lower, upper = max(mean - z * std, t_s), mean + z * std
+        elif bounds == 'sigma':
+            if sigma_bounds is None:
+                msg = "bounds='sigma' needs the sigma-point bounds (predict_unscented makes them)"
+                raise ValueError(msg)
+            # Kept around the weighted mean and median (which the centre sample need not be).
+            lower = min(t_s + sigma_bounds[0], mean, median)
+            upper = max(t_s + sigma_bounds[1], mean, median)
         else:
             lower, upper = weighted_quantile(eod, w, lo_q), weighted_quantile(eod, w, hi_q)
     else:
@@ -559,7 +606,7 @@ def predict_unscented(model: BatteryModel, x: ArrayLike, p: ArrayLike, plan: Fli
                       plan_time_s: float | None = None, uncertainty: float | None = None,
                       load_sigma: str = 'shared', alpha: float = 1.0,
                       kappa: float | None = None, dt_s: float = 1.0, horizon_s: float = 3600.0,
-                      max_dt_s: float | None = None, bounds: str = 'std',
+                      max_dt_s: float | None = None, bounds: str = 'sigma',
                       bounds_probability: float = 0.95,
                       method: str = 'unscented') -> EodDistribution:
     """Paper 002's prediction: state sigma points x load sigma points, simulated to EOD.
@@ -606,10 +653,17 @@ def predict_unscented(model: BatteryModel, x: ArrayLike, p: ArrayLike, plan: Fli
     sim = simulate_plan_to_eod(model, rows_x, future, multipliers=rows_m, v_eod_v=v_eod_v,
                                soc_floor=soc_floor, dt_s=dt_s, horizon_s=horizon_s,
                                max_dt_s=max_dt_s)
+    sigma_bounds = None
+    if bounds == 'sigma' and np.all(np.isfinite(sim.time_to_eod_s)):
+        c_state = state_sigma_scale(model.n_states, alpha, kappa)
+        z = NormalDist().inv_cdf(0.5 * (1.0 + bounds_probability))
+        spread = abs(float(load_points[1, 0]) - 1.0) if n_l > 1 else 0.0
+        load_scale = bounds_probability * u / spread if spread > 0 else 0.0
+        sigma_bounds = sigma_point_bounds(sim.time_to_eod_s, n_s, z / c_state, load_scale)
     return summarize_eod(t_s, sim.time_to_eod_s, weights, sim.criteria, method=method,
                          criterion=sim.criteria[0], horizon_s=horizon_s, bounds=bounds,
-                         bounds_probability=bounds_probability, n_steps=sim.n_steps,
-                         **_future_load(future))
+                         bounds_probability=bounds_probability, sigma_bounds=sigma_bounds,
+                         n_steps=sim.n_steps, **_future_load(future))
 
 
 def predict_monte_carlo(model: BatteryModel, x: ArrayLike, p: ArrayLike, plan: FlightPlan, *,

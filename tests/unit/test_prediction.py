@@ -197,8 +197,14 @@ def test_bounds_are_calibrated(thevenin: Battery) -> None:
                              soc_floor=thevenin.soc_floor, n_samples=4000, rng=12)
     ut_q = predict_unscented(thevenin.model, x, p, plan, t_s=0.0, v_eod_v=1.0,
                              soc_floor=thevenin.soc_floor, bounds='quantile')
+    ut_std = predict_unscented(thevenin.model, x, p, plan, t_s=0.0, v_eod_v=1.0,
+                               soc_floor=thevenin.soc_floor, bounds='std')
+    # UT, sigma-point bounds (the default): each input's points scaled to its 95 % interval.
+    assert coverage(ut) == pytest.approx(0.95, abs=0.015)
+    # ... and they follow the skew of EOD ~ 1/load, which mean +/- 1.96 std cannot.
+    assert ut.eod_upper_s - ut.eod_mean_s > ut.eod_mean_s - ut.eod_lower_s
     # UT: mean +/- 1.96 std of a skewed (1/uniform) distribution: a little conservative.
-    assert 0.95 <= coverage(ut) <= 0.985
+    assert 0.95 <= coverage(ut_std) <= 0.985
     # Monte Carlo: the weighted 2.5 % and 97.5 % quantiles hold 95 % of the truth.
     assert coverage(mc) == pytest.approx(0.95, abs=0.012)
     # UT quantiles of 15 samples are the sample range (the load's support): nearly everything.
