@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.flight_plan import KIND_POWER, FlightPlan
+from bhm_nodes.core.adaptive import ResistanceAugmentedModel
 from bhm_nodes.core.models import BatteryModel, current_for_power
 from bhm_nodes.core.prediction import (EodDistribution, predict_monte_carlo, predict_unscented,
                                        recent_mean_load_plan)
@@ -217,6 +218,20 @@ class Prognoser:
         self._slope: float | None = None
         self._next_due: float | None = None
         self._plan_start: float | None = config.plan_start_s
+        self._augmented = ResistanceAugmentedModel(battery.model)
+
+    def model_for(self, estimate: SocEstimate) -> BatteryModel:
+        """The model whose state `estimate` carries: the battery's, or, for a joint SOC and
+        resistance estimate (one state more, `r0_scale`), the battery's with that factor, so the
+        prediction flies the resistance the estimator has found."""
+        n = len(estimate.state)
+        if n == self.battery.model.n_states:
+            return self.battery.model
+        if n == self._augmented.n_states:
+            return self._augmented
+        msg = (f'an estimate with {n} states does not fit model {self.battery.model.name!r} '
+               f'({self.battery.model.n_states} states, or one more for a joint estimate)')
+        raise ValueError(msg)
 
     def update(self, estimate: SocEstimate) -> list[EodPrediction]:
         """Take one estimate; return the predictions due at its stamp (possibly none)."""
@@ -273,7 +288,7 @@ class Prognoser:
         common = dict(t_s=estimate.t_s, v_eod_v=self.v_eod_v, soc_floor=self.soc_floor,
                       plan_time_s=plan_time, dt_s=self.config.sim_dt_s,
                       horizon_s=self.config.horizon_s, max_dt_s=self.config.max_dt_s)
-        model = self.battery.model
+        model = self.model_for(estimate)
         if method == 'unscented':
             return predict_unscented(model, estimate.state, estimate.covariance, plan,
                                      **common)  # type: ignore[arg-type]
@@ -282,7 +297,7 @@ class Prognoser:
                                    **common)  # type: ignore[arg-type]
 
     def _sigma_states(self, estimate: SocEstimate) -> tuple[FloatArray, FloatArray]:
-        model = self.battery.model
+        model = self.model_for(estimate)
         p = estimate.covariance
         g = model.soc_gradient(estimate.state)
         var = float(g @ p @ g)
@@ -324,7 +339,7 @@ class Prognoser:
         if not math.isfinite(power):
             power = estimate.voltage_v * estimate.current_a
         times, criteria = simulate_to_eod(
-            self.battery.model, x, power_w=power, dt_s=self.config.sim_dt_s,
+            self.model_for(estimate), x, power_w=power, dt_s=self.config.sim_dt_s,
             horizon_s=self.config.horizon_s, v_eod_v=self.v_eod_v, soc_floor=self.soc_floor)
         return self._result(estimate, 'voltage_sim_mean_power', times, criteria[0], len(x),
                             future_power_w=power)

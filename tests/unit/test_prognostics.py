@@ -120,3 +120,24 @@ def test_voltage_method_bounds_follow_the_soc_uncertainty(battery: Battery) -> N
 def test_config_validation(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         PrognoserConfig(**kwargs)
+
+
+def test_joint_estimates_are_predicted_with_their_resistance() -> None:
+    """An ekf_joint/ukf_joint estimate carries r0_scale: the prediction flies that resistance."""
+    battery = load_battery(packaged_battery_file())
+    prognoser = Prognoser(battery, PrognoserConfig(methods=('unscented', 'voltage_sim_mean_power'),
+                                                    period_s=1.0))
+    results = {}
+    for scale in (1.0, 1.5):
+        x = np.array([0.5, 0.0, scale])
+        est = SocEstimate(t_s=0.0, soc=0.5, soc_std=0.01, state=x,
+                          covariance=np.diag([1e-4, 1e-4, 1e-4]), voltage_v=21.5, current_a=20.0,
+                          voltage_pred_v=21.5, innovation_v=0.0, innovation_std_v=0.01)
+        results[scale] = [prognoser.predict(est, m) for m in prognoser.config.methods]
+    for base, high in zip(results[1.0], results[1.5]):
+        assert high.eod_mean_s < base.eod_mean_s      # more resistance: the cut-off comes earlier
+    bad = SocEstimate(t_s=0.0, soc=0.5, soc_std=0.01, state=np.zeros(5), covariance=np.eye(5),
+                      voltage_v=21.5, current_a=20.0, voltage_pred_v=21.5, innovation_v=0.0,
+                      innovation_std_v=0.01)
+    with pytest.raises(ValueError, match='5 states does not fit'):
+        prognoser.predict(bad, 'unscented')
