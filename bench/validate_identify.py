@@ -14,13 +14,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
-
 import numpy as np
 
 from bhm_nodes.core.battery import Battery, load_battery
@@ -31,6 +28,8 @@ from bhm_nodes.identify.ocv_fit import OcvShape, slow_branch
 from bhm_nodes.identify.plot import plot_identification
 from bhm_nodes.identify.readers import read_arbin, read_test_file
 from bhm_nodes.io import Recording
+from bhm_nodes.sim.pybamm_cell import (
+    PybammCell, delivered_ah, drone_steps, hppc_steps, pybamm_cell, run_experiment, slow_steps)
 from bhm_nodes.tools.identify import write_battery_yaml
 
 DATA = Path(__file__).resolve().parents[1].parent / 'shared' / 'data' / \
@@ -50,80 +49,6 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
 
 
 # --- (a) PyBaMM ----------------------------------------------------------------------------------
-
-def pybamm_setup(set_name: str) -> tuple[Any, Any, Any, float, float]:
-    """PyBaMM, a DFN with a lumped thermal model, its parameters, capacity and cut-off."""
-    os.environ.setdefault('PYBAMM_DISABLE_TELEMETRY', 'true')
-    import pybamm
-
-    pybamm.set_logging_level('ERROR')  # skipped steps after the cut-off are expected
-    params = pybamm.ParameterValues(set_name)
-    params.update({'Total heat transfer coefficient [W.m-2.K-1]': HEAT_TRANSFER_W_M2K})
-    model = pybamm.lithium_ion.DFN(options={'thermal': 'lumped'})
-    capacity = float(params['Nominal cell capacity [A.h]'])
-    return (pybamm, model, params, capacity, float(params['Lower voltage cut-off [V]']))
-
-
-def run_pybamm(setup: tuple[Any, ...], steps: list[str]) -> Recording:
-    """Run an experiment from full charge (initial SOC 1) and return it as a record."""
-    pybamm, model, params, _, _ = setup
-    experiment = pybamm.Experiment(steps)
-    sim = pybamm.Simulation(model, parameter_values=params, experiment=experiment)
-    sol = sim.solve(initial_soc=1.0)
-    t = np.asarray(sol['Time [s]'].entries, dtype=float)
-    v = np.asarray(sol['Voltage [V]'].entries, dtype=float)
-    i = np.asarray(sol['Current [A]'].entries, dtype=float)
-    temp = np.asarray(sol['X-averaged cell temperature [K]'].entries, dtype=float) - 273.15
-    # Step boundaries repeat a time stamp: keep the first of each pair (the end of the step
-    # that just ran). The product holds `i[k]` over (t[k-1], t[k]], so the current of a step
-    # must sit on the samples after its start, not on the last sample of the step before.
-    keep = np.concatenate([[True], np.diff(t) > 1e-9])
-    t, v, i, temp = t[keep], v[keep], i[keep], temp[keep]
-    return Recording(time_s=t, voltage_v=v, current_a=i, temperature_c=temp,
-                     source='PyBaMM')
-
-
-def hppc_steps(v_min: float, v_max: float) -> list[str]:
-    """SPEC 3.1 at 8 % steps down to the cut-off (as the LG HG2 tests run): at each level a
-    10 s 3C discharge pulse and a 10 s 1C charge pulse with 40 s rests, then a 1C step and a
-    1 h rest. Steps that are infeasible at the cut-off are skipped by PyBaMM."""
-    cut = f'or until {v_min} V'
-    steps = ['Rest for 1 hour (10 second period)']
-    for _ in range(14):
-        steps += [f'Discharge at 3C for 10 seconds {cut} (0.1 second period)',
-                  'Rest for 40 seconds (0.5 second period)',
-                  f'Charge at 1C for 10 seconds or until {v_max} V (0.1 second period)',
-                  'Rest for 40 seconds (0.5 second period)',
-                  f'Discharge at 1C for 278 seconds {cut} (2 second period)',
-                  'Rest for 1 hour (10 second period)']
-    return steps
-
-
-def drone_steps(capacity_ah: float, v_min: float) -> list[str]:
-    """A multirotor-like constant-power profile in C-rate-equivalent watts, to the cut-off."""
-    p1c = 3.7 * capacity_ah  # W at about 1C
-    cut = f'or until {v_min} V'
-    legs = [(3.0, 30), (2.2, 120), (2.6, 60), (1.8, 120), (3.2, 20), (2.0, 90)]
-    steps = []
-    for _ in range(12):
-        steps += [f'Discharge at {rate * p1c:.4f} W for {duration} seconds {cut} '
-                  '(1 second period)' for rate, duration in legs]
-    return steps
-
-
-def slow_steps(v_min: float) -> list[str]:
-    return ['Rest for 10 minutes (60 second period)',
-            f'Discharge at C/25 for 40 hours or until {v_min} V (120 second period)',
-            'Rest for 10 minutes (60 second period)']
-
-
-def delivered(setup: tuple[Any, ...], c_rate: float) -> float:
-    _, _, _, capacity, v_min = setup
-    rec = run_pybamm(setup, [f'Discharge at {c_rate}C for {1.2 / c_rate:.4f} hours or until '
-                             f'{v_min} V (10 second period)'])
-    q = np.concatenate([[0.0], np.cumsum(np.diff(rec.time_s) * rec.current_a[1:])]) / 3600
-    return float(q[-1])
-
 
 def predict(battery: Battery, rec: Recording) -> np.ndarray:
     return simulate_battery(battery, rec.time_s, rec.current_a, soc0=1.0)
@@ -149,17 +74,16 @@ def plot_drone(drone: Recording, predicted: np.ndarray, path: Path) -> None:
 
 
 def part_pybamm(set_name: str, plots: Path | None) -> None:
-    setup = pybamm_setup(set_name)
-    _, _, params, capacity, v_min = setup
-    v_max = float(params['Upper voltage cut-off [V]'])
+    cell: PybammCell = pybamm_cell(set_name, heat_transfer_w_m2k=HEAT_TRANSFER_W_M2K)
+    capacity, v_min, v_max = cell.nominal_capacity_ah, cell.v_min_v, cell.v_max_v
     print(f'== (a) PyBaMM {set_name}: DFN + lumped thermal, h = {HEAT_TRANSFER_W_M2K:g} W/m2K, '
           f'nominal {capacity:.4g} Ah, {v_min}-{v_max} V')
     for c in (0.5, 1.0, 3.0):
-        print(f'  delivered at {c:g}C: {delivered(setup, c):.4f} Ah')
+        print(f'  delivered at {c:g}C: {delivered_ah(cell, c):.4f} Ah')
     started = time.monotonic()
-    hppc = run_pybamm(setup, hppc_steps(v_min, v_max))
-    drone = run_pybamm(setup, drone_steps(capacity, v_min))
-    slow = run_pybamm(setup, slow_steps(v_min))
+    hppc = run_experiment(cell, hppc_steps(v_min, v_max))
+    drone = run_experiment(cell, drone_steps(capacity, v_min))
+    slow = run_experiment(cell, slow_steps(v_min))
     q = np.concatenate([[0.0], np.cumsum(np.diff(drone.time_s) * drone.current_a[1:])]) / 3600
     temp = drone.temperature_c if drone.temperature_c is not None else np.full(1, np.nan)
     mean_c = float(np.mean(drone.current_a[drone.current_a > 0])) / capacity

@@ -16,12 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from rosbags.rosbag2 import StoragePlugin, Writer
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.io import BATTERY_STATE, typestore
 from bhm_nodes.paths import packaged_battery_file
 from bhm_nodes.sim.flight import Multirotor, power_profile
+from bhm_nodes.sim.output import SimulatedRecording, write_bag as write_simulated_bag
 from bhm_nodes.sim.truth import TruthCell, simulate_power
 
 SIM_DT_S = 0.02
@@ -82,43 +81,17 @@ def simulate(seed: int = 7) -> dict[str, np.ndarray]:
     }
 
 
-def battery_state(store: object, t_s: float, voltage_v: float, current_a: float,
-                  percentage: float, capacity_ah: float) -> object:
-    """A `sensor_msgs/BatteryState` (rosbags class); `current_a` is discharge positive."""
-    types = store.types  # type: ignore[attr-defined]
-    sec = int(np.floor(t_s))
-    stamp = types['builtin_interfaces/msg/Time'](sec=sec, nanosec=int(round((t_s - sec) * 1e9)))
-    header = types['std_msgs/msg/Header'](stamp=stamp, frame_id='battery')
-    cls = types[BATTERY_STATE]
-    return cls(
-        header=header, voltage=float(voltage_v), temperature=25.0, current=-float(current_a),
-        charge=float('nan'), capacity=float('nan'), design_capacity=float(capacity_ah),
-        percentage=float(percentage), power_supply_status=cls.POWER_SUPPLY_STATUS_DISCHARGING,
-        power_supply_health=cls.POWER_SUPPLY_HEALTH_UNKNOWN,
-        power_supply_technology=cls.POWER_SUPPLY_TECHNOLOGY_LIPO, present=True,
-        cell_voltage=np.zeros(0, dtype=np.float32), cell_temperature=np.zeros(0, dtype=np.float32),
-        location='main', serial_number='')
-
-
 def write_bag(output: Path, data: dict[str, np.ndarray]) -> None:
-    """Write `battery/state` and `truth/battery_state` to an MCAP bag directory."""
+    """Write `battery/state` and `truth/battery_state` to an MCAP bag directory (replaced)."""
     if output.exists():
         shutil.rmtree(output)
-    store = typestore()
-    t0_ns = 1_700_000_000_000_000_000
-    with Writer(output, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        sensor = writer.add_connection('/battery/state', BATTERY_STATE, typestore=store)
-        truth = writer.add_connection('/truth/battery_state', BATTERY_STATE, typestore=store)
-        cap = float(data['capacity_ah'])
-        for k, t in enumerate(data['t_s']):
-            stamp_ns = t0_ns + int(round(t * 1e9))
-            t_abs = stamp_ns * 1e-9
-            msg = battery_state(store, t_abs, data['voltage_v'][k], data['current_a'][k],
-                                float('nan'), cap)
-            writer.write(sensor, stamp_ns, store.serialize_cdr(msg, BATTERY_STATE))
-            msg = battery_state(store, t_abs, data['voltage_true_v'][k],
-                                data['current_true_a'][k], data['soc_true'][k], cap)
-            writer.write(truth, stamp_ns, store.serialize_cdr(msg, BATTERY_STATE))
+    n = len(data['t_s'])
+    recording = SimulatedRecording(
+        time_s=data['t_s'], voltage_v=data['voltage_v'], current_a=data['current_a'],
+        voltage_true_v=data['voltage_true_v'], current_true_a=data['current_true_a'],
+        soc_true=data['soc_true'], temperature_c=np.full(n, 25.0),
+        capacity_ah=float(data['capacity_ah']))
+    write_simulated_bag(output, recording, technology='lipo')
 
 
 def write_plan(path: Path, drone: Multirotor) -> None:

@@ -12,7 +12,8 @@ CORE_MODULES = [
     'bhm_nodes.core.metrics', 'bhm_nodes.core.models', 'bhm_nodes.core.ocv',
     'bhm_nodes.core.prognostics', 'bhm_nodes.core.tracker', 'bhm_nodes.io',
     'bhm_nodes.run_summary', 'bhm_nodes.sim.flight', 'bhm_nodes.sim.truth',
-    'bhm_nodes.monitor_view',
+    'bhm_nodes.monitor_view', 'bhm_nodes.sim.mission', 'bhm_nodes.sim.output',
+    'bhm_nodes.sim.pybamm_cell',
 ]
 
 
