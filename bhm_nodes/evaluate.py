@@ -52,10 +52,21 @@ class Evaluation:
     metrics: dict[str, Any]
 
 
+def point_eod_s(prediction: EodPrediction) -> float:
+    """The point prediction scored by the metrics: the EOD median.
+
+    For the sampled methods the mean is the expectation over the load multiplier, and since EOD
+    goes as 1/load a symmetric load uncertainty makes it later than the EOD at the expected load
+    (by about u^2/3 of the RUL: +3 % for u = 0.3); the median is the EOD of the nominal state and
+    load, the value paper 002's Fig. 13 draws. The other methods' median is their mean.
+    """
+    return prediction.eod_median_s
+
+
 def _lambda_errors(predictions: list[EodPrediction], method: str, t0: float,
                    eod_true: float) -> tuple[dict[str, float | None], dict[str, float | None]]:
     rows = [p for p in predictions if p.method == method]
-    points = metrics.at_lambdas([p.t_s - t0 for p in rows], [p.eod_mean_s - t0 for p in rows],
+    points = metrics.at_lambdas([p.t_s - t0 for p in rows], [point_eod_s(p) - t0 for p in rows],
                                 eod_true)
     eod = {str(lam): (None if pt is None or not math.isfinite(pt.eod_rel_error)
                       else pt.eod_rel_error) for lam, pt in points.items()}
@@ -73,7 +84,7 @@ def prognostic_summary(predictions: list[EodPrediction], method: str, *, t0_s: f
     """The prognostic metrics of `method`'s predictions, as `metrics.json` holds them.
 
     `eod_true_s` is measured from `t0_s`, the first sample (prediction times are shifted to the
-    same origin). The point prediction is the EOD mean (as `eod_rel_error`); the bounds are
+    same origin). The point prediction is the EOD median (`point_eod_s`); the bounds are
     `[eod_lower_s, eod_upper_s]`. Values that do not exist (no prediction yet, an EOD beyond
     the horizon in a mean) are None. Keys: `alpha`, `n_predictions` (made before the true EOD),
     `alpha_lambda` (per lambda key: `within`, `t_lambda_s`, `t_pred_s`, `rul_pred_s`,
@@ -85,7 +96,7 @@ def prognostic_summary(predictions: list[EodPrediction], method: str, *, t0_s: f
     """
     rows = [p for p in predictions if p.method == method]
     t = np.array([p.t_s - t0_s for p in rows])
-    eod = np.array([p.eod_mean_s - t0_s for p in rows])
+    eod = np.array([point_eod_s(p) - t0_s for p in rows])
     result = prognostic_metrics.assess(
         t, eod, eod_true_s, eod_lower_s=[p.eod_lower_s - t0_s for p in rows],
         eod_upper_s=[p.eod_upper_s - t0_s for p in rows], alpha=alpha,

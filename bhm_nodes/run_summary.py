@@ -100,7 +100,7 @@ def summarize_bag(path: Path, *, namespace: str = '', v_eod_v: float) -> RunSumm
     predictions: dict[str, list[tuple[float, float, float, float]]] = {}
     for m in eods:
         predictions.setdefault(m.method, []).append(
-            (stamp_to_s(m.header.stamp) - t0, m.eod_mean_s - t0, m.eod_lower_s - t0,
+            (stamp_to_s(m.header.stamp) - t0, m.eod_median_s - t0, m.eod_lower_s - t0,
              m.eod_upper_s - t0))
     return RunSummary(
         n_samples=len(sensor), n_estimates=len(socs), n_predictions=len(eods),

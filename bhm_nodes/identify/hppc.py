@@ -634,22 +634,31 @@ def _rounded_table(table: OcvTable) -> tuple[list[float], list[float]]:
 
 
 def filter_tuning(state_names: tuple[str, ...], *, series: int, voltage_noise_v: float,
-                  capacity_ah: float) -> dict[str, Any]:
+                  capacity_ah: float, polarization_std_v: float,
+                  time_constants_s: tuple[float, ...]) -> dict[str, Any]:
     """Starting filter tuning for an identified battery, one value per state.
 
     SOC: initial std 0.05, process noise 2e-8 /s (paper 000 eq 15). Polarization states (V):
-    initial std 0.02 V and process noise 1e-4 V^2/s per cell, scaled to the pack. Measurement
-    noise: the given voltage noise; current-sensor noise C/100.
+    initial std 0.02 V per cell; their process noise is what the fit could not explain: the
+    branch voltage as a first-order Gauss-Markov process whose stationary std is the fit
+    residual `polarization_std_v` (per cell) and whose correlation time is the branch's time
+    constant, i.e. a driving noise density `2 sigma^2 / tau` (V^2/s), scaled to the pack. A
+    larger one lets the polarization absorb any voltage mismatch and SOC stops being observable
+    (a PyBaMM cell identified this way kept a 1.5-2 % SOC bias with 1e-4 V^2/s per cell, and
+    0.65 % with the fit's own figure). Measurement noise: the given voltage noise;
+    current-sensor noise C/100.
     """
     initial = []
     process = []
+    branches = iter(time_constants_s)
     for name in state_names:
         if name == 'soc':
             initial.append(0.05)
             process.append(2.0e-8)
         else:
+            tau = next(branches)
             initial.append(_sig(0.02 * series))
-            process.append(_sig(1.0e-4 * series ** 2))
+            process.append(_sig(2.0 * polarization_std_v ** 2 / tau * series ** 2))
     return {'initial_std': initial, 'process_noise_density': process,
             'voltage_noise_std_v': _sig(voltage_noise_v),
             'current_noise_std_a': _sig(0.01 * capacity_ah)}
@@ -700,6 +709,10 @@ def battery_document(ident: Identification, *, series: int = 1, parallel: int = 
         raise RuntimeError(msg)
     cap = ident.capacity
     voltage_noise = max(2.0 * ident.fit_rms_v, 0.005) * series
+    polarization_std = max(ident.fit_rms_v, 0.001)
+    branches = ('1',) if cfg.model == 'thevenin' else ('1', '2')
+    taus = tuple(float(np.median(np.asarray(tables[f'r{b}_ohm']) * np.asarray(tables[f'c{b}_f'])))
+                 for b in branches)
     assumptions = [
         f'Identified by bhm-identify from an HPPC test of one cell: {ident.n_pulses} pulses at '
         f'{len(ident.levels)} SOC levels; {cfg.model} model, time constants '
@@ -712,9 +725,11 @@ def battery_document(ident: Identification, *, series: int = 1, parallel: int = 
         f'OCV: {ident.ocv.source}, {ident.ocv.kind}; SOC 1 at the end of the full charge.',
         f'Limits per cell, scaled by the cells in series: v_eod_v {v_eod:.4g} V ({eod_from}), '
         f'v_max_v {v_max:.4g} V ({max_from}).',
-        'Filter tuning is a starting point, not identified: SOC initial std 0.05 and process '
-        'noise 2e-8 /s (paper 000 eq 15); polarization states 0.02 V and 1e-4 V^2/s per cell; '
-        'voltage noise twice the fit residual (at least 5 mV) per cell; current noise C/100.',
+        'Filter tuning is a starting point: SOC initial std 0.05 and process noise 2e-8 /s '
+        '(paper 000 eq 15); polarization states 0.02 V per cell, process noise 2 s^2 / tau per '
+        f'branch with s the fit residual ({1e3 * polarization_std:.2f} mV per cell, at least '
+        '1 mV) and tau its median time constant; voltage noise twice the fit residual (at least '
+        '5 mV) per cell; current noise C/100.',
     ] + list(ident.notes)
     return {
         'name': name,
@@ -729,7 +744,8 @@ def battery_document(ident: Identification, *, series: int = 1, parallel: int = 
         'limits': {'v_eod_v': _sig(v_eod * series), 'v_max_v': _sig(v_max * series),
                    'soc_floor': 0.0},
         'filter': filter_tuning(states, series=series, voltage_noise_v=voltage_noise,
-                                capacity_ah=cap.used_ah * parallel),
+                                capacity_ah=cap.used_ah * parallel,
+                                polarization_std_v=polarization_std, time_constants_s=taus),
     }
 
 

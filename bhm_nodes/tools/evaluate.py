@@ -29,7 +29,7 @@ from bhm_nodes.core.estimators import ESTIMATOR_NAMES, make_estimator
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prognostics import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
-from bhm_nodes.evaluate import Evaluation, EvaluationConfig, evaluate
+from bhm_nodes.evaluate import Evaluation, EvaluationConfig, evaluate, point_eod_s
 from bhm_nodes.io import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
 from bhm_nodes.paths import packaged_battery_file
 
@@ -53,26 +53,30 @@ def write_predictions(path: Path, ev: Evaluation) -> None:
     with path.open('w', newline='', encoding='utf-8') as handle:
         out = csv.writer(handle)
         out.writerow(['time_s', 'method', 'criterion', 'eod_s', 'eod_lower_s', 'eod_upper_s',
-                      'rul_s', 'rul_true_s', 'n_simulations', 'n_reached', 'future_power_w'])
+                      'rul_s', 'rul_true_s', 'n_simulations', 'n_reached', 'future_power_w',
+                      'eod_median_s'])
         for p in ev.predictions:
             t = p.t_s - ev.t0_s
             rul_true = ev.eod_true_s - t if math.isfinite(ev.eod_true_s) else math.nan
             out.writerow([f'{t:.3f}', p.method, p.criterion, f'{p.eod_mean_s - ev.t0_s:.3f}',
                           f'{p.eod_lower_s - ev.t0_s:.3f}', f'{p.eod_upper_s - ev.t0_s:.3f}',
                           f'{p.rul_mean_s:.3f}', f'{rul_true:.3f}', p.n_simulations,
-                          p.n_reached, f'{p.future_power_w:.2f}'])
+                          p.n_reached, f'{p.future_power_w:.2f}',
+                          f'{p.eod_median_s - ev.t0_s:.3f}'])
 
 
 def plot_rul(ax_rul: Any, ax_eod: Any, ev: Evaluation, alpha: float) -> None:
     """Paper 002's Fig. 13: RUL and EOD predictions with their bounds against the truth.
 
-    Each method's mean with error bars from its lower to its upper bound; the true RUL with the
+    Each method's point prediction (the median, `point_eod_s`) with error bars from its lower
+    to its upper bound; the true RUL with the
     `(1 +/- alpha) RUL*` cone, and the true EOD. An unbounded upper bound (a sample beyond the
     horizon) is drawn to the top of the axes.
     """
     eod_true = ev.eod_true_s if math.isfinite(ev.eod_true_s) else math.nan
     t_end = max(p.t_s for p in ev.predictions) - ev.t0_s
-    finite_rul = [p.eod_mean_s - p.t_s for p in ev.predictions if math.isfinite(p.eod_mean_s)]
+    finite_rul = [point_eod_s(p) - p.t_s for p in ev.predictions
+                  if math.isfinite(point_eod_s(p))]
     rul_top = 1.3 * max(finite_rul + [eod_true if math.isfinite(eod_true) else 1.0, 1.0])
     eod_top = rul_top + t_end
     methods = list(dict.fromkeys(p.method for p in ev.predictions))
@@ -80,7 +84,7 @@ def plot_rul(ax_rul: Any, ax_eod: Any, ev: Evaluation, alpha: float) -> None:
         rows = [p for p in ev.predictions if p.method == method]
         # A small shift per method keeps the error bars of methods predicting together apart.
         tp = np.array([p.t_s - ev.t0_s for p in rows]) + 0.004 * t_end * (k - len(methods) / 2)
-        eod = np.array([p.eod_mean_s for p in rows]) - ev.t0_s
+        eod = np.array([point_eod_s(p) for p in rows]) - ev.t0_s
         lo = np.minimum(np.array([p.eod_lower_s for p in rows]) - ev.t0_s, eod_top)
         hi = np.minimum(np.array([p.eod_upper_s for p in rows]) - ev.t0_s, eod_top)
         rul = np.minimum(eod - tp, rul_top)

@@ -181,7 +181,9 @@ def test_prognostics_in_metrics_json(flight_csv: Path, tmp_path: Path) -> None:
         for key, point in summary['alpha_lambda'].items():
             lam_t = float(key) * metrics['eod_true_s']
             last = [r for r in ours if float(r[0]) <= lam_t][-1]
-            rel = (float(last[6]) - float(last[7])) / float(last[7])
+            # The point prediction is the median (eod_median_s, the last column).
+            rul = float(last[11]) - float(last[0])
+            rel = (rul - float(last[7])) / float(last[7])
             assert point['relative_error'] == pytest.approx(rel, abs=1e-5)
             assert point['within'] == (abs(rel) <= 0.25)
         inside = [float(r[4]) <= metrics['eod_true_s'] <= float(r[5]) for r in ours]
