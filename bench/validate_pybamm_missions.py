@@ -100,33 +100,6 @@ def identify(setup: Setup, work: Path, *, with_ocv_file: bool) -> Path:
     return out
 
 
-def proposed_tuning(battery_file: Path) -> Path:
-    """The battery file with the polarization process noise proposed in the README (not the
-    product's default): each RC state may drift by the fit residual over its own time constant,
-    `q_j = (residual per cell)^2 / tau_j x series^2` V^2/s, with the residual read back from the
-    file's voltage noise (bhm-identify writes twice the residual) and `tau_j = R_j C_j` at the
-    median over SOC. bhm-identify writes 1e-4 V^2/s per cell for every branch."""
-    import yaml
-
-    from bhm_nodes.tools.identify import write_battery_yaml
-
-    doc = yaml.safe_load(battery_file.read_text(encoding='utf-8'))
-    series = int(doc['pack']['series'])
-    residual = float(doc['filter']['voltage_noise_std_v']) / (2.0 * series)
-    model = doc['model']
-    taus = [float(np.median(np.asarray(model[f'r{j}_ohm']) * np.asarray(model[f'c{j}_f'])))
-            for j in (1, 2)]
-    noise = doc['filter']['process_noise_density']
-    doc['filter']['process_noise_density'] = [noise[0]] + [
-        float(f'{residual ** 2 / tau * series ** 2:.4g}') for tau in taus]
-    out = battery_file.with_name(battery_file.stem + '_proposed_tuning.yaml')
-    write_battery_yaml(doc, out)
-    print(f'  proposed tuning: residual {1e3 * residual:.2f} mV per cell, tau '
-          f'{taus[0]:.1f} s / {taus[1]:.0f} s -> process noise '
-          f'{doc["filter"]["process_noise_density"]} (was {noise})')
-    return out
-
-
 def simulate(setup: Setup, battery_file: Path, seed: int, work: Path) -> Path:
     """`bhm-simulate --truth pybamm` of the mission on the identified pack."""
     bag = work / f'flight_seed{seed}'
@@ -344,8 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         hppc_file = identify(setup, work, with_ocv_file=False)
-        files = {'bhm-identify defaults': hppc_file,
-                 'proposed polarization process noise': proposed_tuning(hppc_file)}
+        files = {'bhm-identify defaults': hppc_file}
         if args.with_ocv_file:
             files['OCV from a C/25 discharge (--ocv-file)'] = identify(setup, work,
                                                                        with_ocv_file=True)
