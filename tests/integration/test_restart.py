@@ -60,7 +60,7 @@ def test_sigkilled_estimator_is_restarted_and_reinitializes_from_the_voltage(
         {'name': 'estimator', 'executable': 'estimator', 'namespace': '/b1',
          'parameters': [{'estimator': 'ekf'}], 'on_exit': 'restart', 'max_restarts': 2},
         {'name': 'replay', 'executable': 'sensor_replay', 'namespace': '/b1',
-         'parameters': [{'file': str(sample_bag()), 'rate': 15.0, 'wait_for_subscribers': 1,
+         'parameters': [{'file': str(sample_bag()), 'rate': 20.0, 'wait_for_subscribers': 1,
                          'start_delay_s': 1.0}], 'on_exit': 'shutdown'}]}))
     launch = subprocess.Popen([str(BIN / 'bhm-launch'), str(desc)], env=ros_env, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
