@@ -140,7 +140,7 @@ def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: P
     graph.start('prognoser', 'prognoser', {'period_s': 10.0, 'methods': ['unscented'],
                                            **thresholds})
     probe.wait_for_publishers({'/b1/bhm/battery_state': 1, '/b1/bhm/eod': 1})
-    rate = 25.0
+    rate = 50.0   # the levels need the trend, not every sample
     graph.start('replay', 'sensor_replay', {'file': str(sample_bag()), 'rate': rate,
                                             'wait_for_subscribers': 1, 'start_delay_s': 1.0})
     rec = read_recording(sample_bag())

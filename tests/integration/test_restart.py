@@ -60,7 +60,7 @@ def test_sigkilled_estimator_is_restarted_and_reinitializes_from_the_voltage(
         {'name': 'estimator', 'executable': 'estimator', 'namespace': '/b1',
          'parameters': [{'estimator': 'ekf'}], 'on_exit': 'restart', 'max_restarts': 2},
         {'name': 'replay', 'executable': 'sensor_replay', 'namespace': '/b1',
-         'parameters': [{'file': str(sample_bag()), 'rate': 20.0, 'wait_for_subscribers': 1,
+         'parameters': [{'file': str(sample_bag()), 'rate': 30.0, 'wait_for_subscribers': 1,
                          'start_delay_s': 1.0}], 'on_exit': 'shutdown'}]}))
     launch = subprocess.Popen([str(BIN / 'bhm-launch'), str(desc)], env=ros_env, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -92,7 +92,7 @@ def test_sigkilled_estimator_is_restarted_and_reinitializes_from_the_voltage(
              if stamp(m) > t_kill + 1e-6 and stamp(m) in truth]
     assert len(after) > 1000, out.text()[-3000:]
     t_restart = after[0][0]
-    assert t_restart - t_kill < 120.0      # back within 6 s of wall time at 20x
+    assert t_restart - t_kill < 150.0      # back within 5 s of wall time at 30x
     settled = np.array([(s, q) for t, s, q in after if t > t_restart + 60.0])
     rmse = math.sqrt(np.mean((settled[:, 0] - settled[:, 1]) ** 2))
     # From the voltage alone, with no memory of the killed process: the polarization is found

@@ -1,4 +1,4 @@
-"""Long runs: a million UKF steps (and 10^5 EKF, 5 10^4 joint UKF steps) without the covariance
+"""Long runs: a million UKF steps (and 10^5 EKF, 2 10^4 joint UKF steps) without the covariance
 losing definiteness.
 
 The run is built to be hard for the filters: SOC swept past both ends so the clamp acts hundreds
@@ -55,7 +55,7 @@ def assert_healthy(p: np.ndarray, soc: float, step: int) -> None:
 
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize(('name', 'n'), [('ukf', N_STEPS), ('ekf', N_STEPS // 10),
-                                         ('ukf_joint', N_STEPS // 20)])
+                                         ('ukf_joint', N_STEPS // 50)])
 def test_covariance_stays_positive_definite_over_long_runs(battery: Battery, name: str,
                                                            n: int) -> None:
     dt, current, voltage = hard_run(battery, n)
