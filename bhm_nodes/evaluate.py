@@ -50,6 +50,7 @@ class Evaluation:
     eod_true_s: float                  # from t0; NaN when the recording never reaches the cut-off
     v_eod_v: float
     metrics: dict[str, Any]
+    state_names: tuple[str, ...] = ()   # of the filtered model (a joint estimator adds r0_scale)
 
 
 def point_eod_s(prediction: EodPrediction) -> float:
@@ -188,4 +189,4 @@ def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *
     result_metrics['method'] = methods[0]
     return Evaluation(t0_s=t0, estimates=estimates, soc_true=true, predictions=predictions,
                       skipped=skipped, eod_true_s=eod_true, v_eod_v=prognoser.v_eod_v,
-                      metrics=result_metrics)
+                      metrics=result_metrics, state_names=tracker.model.state_names)

@@ -127,10 +127,14 @@ def _check_estimate(model: BatteryModel, x: ArrayLike,
     return xa, 0.5 * (pa + pa.T)
 
 
+def _state_kappa(n: int, kappa: float | None) -> float:
+    """`kappa` of the state sigma points: Julier's `n + kappa = 3` where that keeps it >= 0."""
+    return max(3.0 - n, 0.0) if kappa is None else float(kappa)
+
+
 def state_sigma_scale(n: int, alpha: float = 1.0, kappa: float | None = None) -> float:
     """How many standard deviations `state_sigma_points` puts its points from the mean."""
-    k = max(3.0 - n, 0.0) if kappa is None else float(kappa)
-    return alpha * math.sqrt(n + k)
+    return alpha * math.sqrt(n + _state_kappa(n, kappa))
 
 
 def state_sigma_points(model: BatteryModel, x: ArrayLike, p: ArrayLike, *, alpha: float = 1.0,
@@ -144,7 +148,7 @@ def state_sigma_points(model: BatteryModel, x: ArrayLike, p: ArrayLike, *, alpha
     """
     xa, pa = _check_estimate(model, x, p)
     n = model.n_states
-    k = max(3.0 - n, 0.0) if kappa is None else float(kappa)
+    k = _state_kappa(n, kappa)
     if not 0.0 < alpha <= 1.0:
         msg = f'alpha must be in (0, 1], got {alpha!r}'
         raise ValueError(msg)

@@ -229,8 +229,8 @@ class SocTracker:
         One voltage cannot tell a battery just loaded at take-off (rested polarization) from
         one that has been under that load for minutes (an estimator restarted in flight): the
         two differ by the polarization voltage, i.e. by up to tens of percent of SOC. Both are
-        filtered for `hypothesis_window_s` and the one whose innovations are more likely wins
-        (the rested one is followed meanwhile, and on a tie).
+        filtered for `hypothesis_window_s`; the one whose innovations are more likely so far is
+        followed (the rested one on a tie) and the leader at the end of the window is kept.
         """
         if (abs(sample.current_a) <= IN_FLIGHT_C_RATE * self.battery.capacity_ah
                 or self.config.estimator == 'cc'):

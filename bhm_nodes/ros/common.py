@@ -85,10 +85,13 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
 
 # Warning thresholds, the same parameters on the estimator and the prognoser (one params file
 # with a `/**:` section sets both).
-WARNING_PARAMS = (
+SOC_WARNING_PARAMS = (
     Param('soc_warn', 0.25, 'SOC below which the battery is reported low (fraction)', 0.0, 1.0),
     Param('soc_critical', 0.15, 'SOC below which the battery is reported critical', 0.0, 1.0),
     Param('soc_hysteresis', 0.02, 'SOC margin before a level is released', 0.0, 0.5),
+)
+WARNING_PARAMS = (
+    *SOC_WARNING_PARAMS,
     Param('rul_reserve_s', 0.0, 'time still needed once the aircraft turns back (e.g. return '
           'home and land), s; RUL thresholds apply to RUL minus this', 0.0, 86400.0),
     Param('rul_warn_s', 120.0, 'RUL margin over the reserve below which a LOW warning is '

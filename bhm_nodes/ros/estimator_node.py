@@ -23,8 +23,8 @@ from bhm_nodes.core.tracker import (STATUS_ERROR, STATUS_OK, STATUS_WARN, Skippe
                                     TrackerConfig)
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SENSOR_QOS,
-                                  ConfigError, Param, Throttle, battery_from_param,
-                                  check_executor, declare, run_node)
+                                  SOC_WARNING_PARAMS, ConfigError, Param, Throttle,
+                                  battery_from_param, check_executor, declare, run_node)
 
 PARAMS = (
     Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
@@ -36,9 +36,7 @@ PARAMS = (
     Param('silence_timeout_s', 3.0, 'no sample for this long (wall time) is reported (s)',
           0.1, 3600.0),
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
-    Param('soc_warn', 0.25, 'SOC below which the battery is reported low (fraction)', 0.0, 1.0),
-    Param('soc_critical', 0.15, 'SOC below which the battery is reported critical', 0.0, 1.0),
-    Param('soc_hysteresis', 0.02, 'SOC margin before a level is released', 0.0, 0.5),
+    *SOC_WARNING_PARAMS,
     EXECUTOR_PARAM,
     Param('eod_timeout_s', 60.0, "the prognoser's last warning counts for this long without a "
           'new bhm/eod (s, wall time)', 0.1, 86400.0),

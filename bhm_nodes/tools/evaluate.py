@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
-from bhm_nodes.core.estimators import ESTIMATOR_NAMES, make_estimator
+from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prognostics import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
@@ -155,8 +155,7 @@ def run_one(recording: Recording, battery: Battery, config: EvaluationConfig, ou
     with tqdm(total=len(recording), unit='sample', disable=not show_progress,
               desc=config.tracker.estimator, leave=False) as bar:
         ev = evaluate(recording, battery, config, progress=bar.update)
-    filtered = make_estimator(config.tracker.estimator, battery.model, battery.tuning).model
-    write_estimates(out_dir / 'estimates.csv', ev, filtered.state_names)
+    write_estimates(out_dir / 'estimates.csv', ev, ev.state_names)
     write_predictions(out_dir / 'predictions.csv', ev)
     (out_dir / 'metrics.json').write_text(json.dumps(ev.metrics, indent=2) + '\n',
                                           encoding='utf-8')

@@ -28,6 +28,7 @@ from bhm_nodes.identify.ocv_fit import slow_branch
 from bhm_nodes.identify.readers import FORMATS, read_test_file
 from bhm_nodes.identify.segment import HppcError, SegmentConfig
 from bhm_nodes.io import CURRENT_SIGNS, DEFAULT_TOPIC, RecordingError
+from bhm_nodes.tools.cli import run_cli
 
 PROG = 'bhm-identify'
 
@@ -160,14 +161,8 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `bhm-identify`; 0 on success, 2 on bad input (one line on stderr)."""
-    args = build_parser().parse_args(argv)
-    try:
-        return run(args)
-    except (HppcError, RecordingError, BatteryFileError, ValueError, OSError) as err:
-        text = ' '.join(str(err).split())
-        print(f'{PROG}: error: {text}', file=sys.stderr)
-        return 2
-
+    errors = (HppcError, RecordingError, BatteryFileError, ValueError, OSError)
+    return run_cli(PROG, build_parser(), run, errors, argv)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -28,6 +28,7 @@ from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.flight_plan import FlightPlan, FlightPlanError, load_flight_plan
 from bhm_nodes.sim.mission import SimulationError, TruthFlight, fly_battery, measure
 from bhm_nodes.sim.output import write_bag, write_csv
+from bhm_nodes.tools.cli import run_cli
 
 PROG = 'bhm-simulate'
 TRUTHS = ('battery', 'pybamm')
@@ -205,14 +206,8 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `bhm-simulate`; 0 on success, 2 on bad input (one line on stderr)."""
-    args = build_parser().parse_args(argv)
-    try:
-        return run(args)
-    except (FlightPlanError, BatteryFileError, SimulationError, ValueError, OSError) as err:
-        text = ' '.join(str(err).split())
-        print(f'{PROG}: error: {text}', file=sys.stderr)
-        return 2
-
+    errors = (FlightPlanError, BatteryFileError, SimulationError, ValueError, OSError)
+    return run_cli(PROG, build_parser(), run, errors, argv)
 
 if __name__ == '__main__':
     sys.exit(main())
