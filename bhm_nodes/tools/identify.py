@@ -164,5 +164,6 @@ def main(argv: list[str] | None = None) -> int:
     errors = (HppcError, RecordingError, BatteryFileError, ValueError, OSError)
     return run_cli(PROG, build_parser(), run, errors, argv)
 
+
 if __name__ == '__main__':
     sys.exit(main())

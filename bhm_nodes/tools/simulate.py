@@ -209,5 +209,6 @@ def main(argv: list[str] | None = None) -> int:
     errors = (FlightPlanError, BatteryFileError, SimulationError, ValueError, OSError)
     return run_cli(PROG, build_parser(), run, errors, argv)
 
+
 if __name__ == '__main__':
     sys.exit(main())
