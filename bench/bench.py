@@ -14,12 +14,14 @@ as ratios, so the machine's speed cancels out:
   flight, samples per second of wall time.
 - `ut_predict_speedup_vs_progpy`: one EOD prediction by ProgPy's `UnscentedTransformPredictor`
   (its `BatteryCircuit`, 4 states: 9 sigma points, no load uncertainty, 1 s steps to EOD) over
-  ours (`predict_unscented`) on the same circuit mapped exactly, from the same state and
-  covariance, under the same piecewise current, fixed 1 s steps (`max_dt_s=None`) and no load
-  sigma points: 7 samples (2n + 1 for our 3 charges; ProgPy's thermal state makes its 9).
-  `ut_predict_full_us` is ours with the load's 3 sigma points as well (21 samples; paper
-  002's 27 are 9 x 3 for a 4-state model), `ut_predict_eod_diff_s` our mean EOD minus ProgPy's
-  (ProgPy's EOD is the first whole step past the cut-off, ours interpolated in the step).
+  our complete one (`predict_unscented`, `ut_predict_full_us`) on the same circuit mapped
+  exactly, from the same state and covariance, under the same piecewise current, fixed 1 s
+  steps (`max_dt_s=None`): the state's 7 sigma points (2n + 1 for our 3 charges; ProgPy's
+  thermal state makes its 9) times the load's 3, 21 samples (paper 002's 27 are 9 x 3 for a
+  4-state model). `ut_predict_full_speedup_vs_progpy` is the same figure (an older name).
+  `ut_predict_state_only_speedup_vs_progpy` and `ut_predict_us`: ours like for like, the 7
+  state points alone. `ut_predict_eod_diff_s`: that mean EOD minus ProgPy's (ProgPy's EOD is
+  the first whole step past the cut-off, ours interpolated in the step).
 - `prognoser_4_batteries_cpu_pct`: the `Prognoser` (the node's default methods, no flight plan)
   over the sample flight's EKF estimates: the CPU time of one prediction update plus that of
   the 10 Hz updates in between, per second, times four batteries at a 1 s period, in % of one
@@ -246,8 +248,11 @@ def main() -> int:
     print(f'ut_predict_us: {1e6 * ut["ours"]:.0f}')
     print(f'ut_predict_full_us: {1e6 * ut["full"]:.0f}')
     print(f'ut_predict_eod_diff_s: {ut["eod_diff_s"]:.1f}')
-    print(f'ut_predict_speedup_vs_progpy: {ut["progpy"] / ut["ours"]:.1f}')
+    # The issue's figure is the complete prediction, the state's sigma points x the load's 3
+    # (21 samples here, against ProgPy's 9 over the state alone); also like for like (7 vs 9).
+    print(f'ut_predict_speedup_vs_progpy: {ut["progpy"] / ut["full"]:.1f}')
     print(f'ut_predict_full_speedup_vs_progpy: {ut["progpy"] / ut["full"]:.1f}')
+    print(f'ut_predict_state_only_speedup_vs_progpy: {ut["progpy"] / ut["ours"]:.1f}')
     print(f'prognoser_4_batteries_cpu_pct: {400.0 * prognoser_cpu_fraction():.1f}')
     return 0
 

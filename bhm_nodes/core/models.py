@@ -108,6 +108,44 @@ class SteppingModel(BatteryModel, Protocol):
         float where it is the same for every row.
         """
 
+    def simulate_steps(self, x: FloatArray, current_a: FloatArray, dt_s: float, n_steps: int,
+                       *, source_v: FloatArray | None = None, soc: FloatArray | None = None
+                       ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
+        """`step_and_observe` `n_steps` times under the same current: `(x_n, e, r, soc)`.
+
+        Optional, for the simulators' runs of fixed steps inside a current leg. `x_n` is the
+        last state; `e`, `soc` (and `r`, unless it is one float for all) have shape
+        `(n_steps, m)`: row `k` observes the state after step `k + 1`.
+        """
+
+    def run_to_bound(self, x: list[float], current_a: float, dt_s: float, n_max: int, *,
+                     v_eod_v: float, soc_floor: float, source_v: float, soc: float,
+                     dv: float, ds: float) -> BoundRun:
+        """Step one state (floats) under a constant current until a bound, at most `n_max` steps.
+
+        Optional, for the simulators' runs of few rows: the run stops after the first step whose
+        terminal voltage at `current_a` is `<= v_eod_v` or whose SOC is `<= soc_floor`.
+        `source_v`, `soc` are those of `x`, and `dv`, `ds` its margins (as `BoundRun`).
+        """
+
+
+class BoundRun(NamedTuple):
+    """What `run_to_bound` returns: the steps taken and the margins of the last two states.
+
+    `dv_*` are `voltage - v_eod_v` at the run's current and `ds_*` are `soc - soc_floor`, of
+    the state before the last step (`*_prev`; the given margins for a run of one step) and after
+    it (`*_last`). `source_v` and `soc` are those of the last state.
+    """
+
+    n_steps: int
+    x: tuple[float, ...]
+    source_v: float
+    soc: float
+    dv_prev: float
+    dv_last: float
+    ds_prev: float
+    ds_last: float
+
 
 class SingleStateModel(BatteryModel, Protocol):
     """A `BatteryModel` that also evaluates one state on plain floats, for the filters.
@@ -249,6 +287,12 @@ def _check_positive(**values: float) -> None:
         if not (math.isfinite(value) and value > 0):
             msg = f'{label} must be a positive finite number, got {value!r}'
             raise ValueError(msg)
+
+
+def _np_exp(v: float) -> float:
+    """numpy's `exp` of a number, as a float (inf, not an error, on overflow)."""
+    with np.errstate(over='ignore'):
+        return float(np.exp(v))
 
 
 @lru_cache(maxsize=64)
@@ -450,6 +494,25 @@ class _SocFirstState:
         x_next = self.step(x, current_a, dt_s)
         s = x_next[..., 0]
         return x_next, self._source(x_next), self._r0.value_b(s), s
+
+    def run_to_bound(self, x: list[float], current_a: float, dt_s: float, n_max: int, *,
+                     v_eod_v: float, soc_floor: float, source_v: float, soc: float,
+                     dv: float, ds: float) -> BoundRun:
+        """`SteppingModel.run_to_bound` with the float kernels (the array methods' values)."""
+        step, volt = self._step_floats, self._voltage_floats
+        state = tuple(x)
+        dv_prev, ds_prev = dv, ds
+        n = 0
+        while n < n_max:
+            dv_prev, ds_prev = dv, ds
+            state = step(*state, current_a, dt_s)
+            n += 1
+            dv = volt(*state, current_a) - v_eod_v
+            ds = state[0] - soc_floor
+            if dv <= 0.0 or ds <= 0.0:
+                break
+        source = volt(*state, 0.0) if n else source_v
+        return BoundRun(n, state, source, state[0] if n else soc, dv_prev, dv, ds_prev, ds)
 
     def soc_gradient(self, x: FloatArray) -> FloatArray:
         """Return d soc / d x = [1, 0, ...]."""
@@ -846,6 +909,7 @@ class NasaCircuitModel:
     state_names: tuple[str, ...] = field(default=('qb_c', 'qcp_c', 'qcs_c'), init=False)
     _ccp_constant: bool = field(init=False, repr=False, compare=False)
     _floats: tuple[Any, ...] = field(init=False, repr=False, compare=False)
+    _math_exp_safe: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for label in ('qmax_c', 'cmax_c', 'ccb0_f', 'ccb1_f', 'ccb2_f', 'ccb3_f', 'rs_ohm',
@@ -865,6 +929,10 @@ class NasaCircuitModel:
             raise ValueError(msg)
         # exp(ccp2 s) is finite on [0, 1] below this bound, so `ccp1_f * exp(...)` is then 0.
         object.__setattr__(self, '_ccp_constant', self.ccp1_f == 0.0 and self.ccp2 < 700.0)
+        # math.exp raises where numpy's gives inf: the float run uses it only where the
+        # exponents (of SOCs in [0, 1]) stay far from overflowing.
+        object.__setattr__(self, '_math_exp_safe', abs(self.rcp2) < 700.0 and (
+            self._ccp_constant or abs(self.ccp2) < 700.0))
         object.__setattr__(self, '_floats', (
             self.qmax_c, self.cmax_c, self.ccb0_f, self.ccb1_f, self.ccb2_f, self.ccb3_f,
             self._ccp_constant, self.ccp0_f, self.ccp1_f, self.ccp2, self.cs_f, self.rp_ohm,
@@ -1131,6 +1199,93 @@ class NasaCircuitModel:
         ccp1 = self.ccp0_f if const else self._ccp(sc1)
         e1 = qb1 / self._cb(sc1) - qcp1 / ccp1 - qcs1 / cs
         return out, e1, 0.0, s1
+
+    def simulate_steps(self, x: FloatArray, current_a: FloatArray, dt_s: float, n_steps: int,
+                       *, source_v: FloatArray | None = None, soc: FloatArray | None = None
+                       ) -> tuple[FloatArray, FloatArray, float, FloatArray]:
+        """`SteppingModel.simulate_steps`: `n_steps` of `step_and_observe`'s array operations.
+
+        The same values as `step_and_observe` called `n_steps` times (the same operations in the
+        same order), with what does not change over the run (the current's SOC drift, the `Cs`
+        branch) computed once.
+        """
+        (qmax, cmax, cb0, cb1, cb2, cb3, const, ccp0, ccp1, ccp2, cs, rp, rcp0, rcp1, rcp2,
+         tau_s) = self._floats
+        dt = float(dt_s)
+        m = x.shape[0]
+        qb, qcp, qcs = x[:, 0], x[:, 1], x[:, 2]
+        s = 1.0 - (qmax - qb) / cmax if soc is None else soc
+        if source_v is None:
+            sc = _clip01(s)
+            source_v = qb / self._cb(sc) - qcp / (ccp0 if const else self._ccp(sc)) - qcs / cs
+        e = source_v
+        drift = current_a * dt / (2.0 * cmax)
+        a_s = _exp_decay(dt, tau_s)
+        g_s = tau_s * (1.0 - a_s)
+        es, socs = np.empty((n_steps, m)), np.empty((n_steps, m))
+        maximum, minimum, exp = np.maximum, np.minimum, np.exp
+        for k in range(n_steps):
+            ib = current_a + e / rp
+            sm = minimum(maximum(s - drift, 0.0), 1.0)
+            rcp = rcp0 + rcp1 * exp(rcp2 * sm)
+            tau_cp = rcp * ccp0 if const else rcp * (ccp0 + ccp1 * exp(ccp2 * sm))
+            a_cp = exp(-dt / tau_cp)
+            qb = qb - ib * dt
+            qcp = a_cp * qcp + tau_cp * (1.0 - a_cp) * ib
+            qcs = a_s * qcs + g_s * ib
+            s = socs[k]
+            np.subtract(1.0, (qmax - qb) / cmax, out=s)
+            sc = minimum(maximum(s, 0.0), 1.0)
+            cb = cb0 + sc * (cb1 + sc * (cb2 + sc * cb3))
+            e = es[k]
+            if const:
+                np.subtract(qb / cb - qcp / ccp0, qcs / cs, out=e)
+            else:
+                np.subtract(qb / cb - qcp / (ccp0 + ccp1 * exp(ccp2 * sc)), qcs / cs, out=e)
+        x_next = np.empty((m, 3))
+        x_next[:, 0], x_next[:, 1], x_next[:, 2] = qb, qcp, qcs
+        return x_next, es, 0.0, socs
+
+    def run_to_bound(self, x: list[float], current_a: float, dt_s: float, n_max: int, *,
+                     v_eod_v: float, soc_floor: float, source_v: float, soc: float,
+                     dv: float, ds: float) -> BoundRun:
+        """`SteppingModel.run_to_bound`: `step_and_observe`'s operations on floats.
+
+        With `math.exp` (a few times faster than numpy's on one number, and within an ulp of
+        it), so a run agrees with the array methods to rounding, not bit for bit.
+        """
+        (qmax, cmax, cb0, cb1, cb2, cb3, const, ccp0, ccp1, ccp2, cs, rp, rcp0, rcp1, rcp2,
+         tau_s) = self._floats
+        exp = math.exp if self._math_exp_safe else _np_exp
+        qb, qcp, qcs = x
+        i, dt, e, s = current_a, dt_s, source_v, soc
+        drift = i * dt / (2.0 * cmax)
+        a_s = _exp_decay(dt, tau_s)
+        g_s = tau_s * (1.0 - a_s)
+        dv_prev, ds_prev = dv, ds
+        n = 0
+        while n < n_max:
+            dv_prev, ds_prev = dv, ds
+            ib = i + e / rp
+            sm = s - drift
+            sm = 0.0 if sm < 0.0 else 1.0 if sm > 1.0 else sm
+            rcp = rcp0 + rcp1 * exp(rcp2 * sm)
+            tau_cp = rcp * ccp0 if const else rcp * (ccp0 + ccp1 * exp(ccp2 * sm))
+            a_cp = exp(-dt / tau_cp)
+            qb = qb - ib * dt
+            qcp = a_cp * qcp + tau_cp * (1.0 - a_cp) * ib
+            qcs = a_s * qcs + g_s * ib
+            s = 1.0 - (qmax - qb) / cmax
+            sc = 0.0 if s < 0.0 else 1.0 if s > 1.0 else s
+            cb = cb0 + sc * (cb1 + sc * (cb2 + sc * cb3))
+            ccp = ccp0 if const else ccp0 + ccp1 * exp(ccp2 * sc)
+            e = qb / cb - qcp / ccp - qcs / cs
+            n += 1
+            dv = e - v_eod_v
+            ds = s - soc_floor
+            if dv <= 0.0 or ds <= 0.0:
+                break
+        return BoundRun(n, (qb, qcp, qcs), e, s, dv_prev, dv, ds_prev, ds)
 
     def _step_and_observe_rows(self, x: FloatArray, current_a: FloatArray, dt: float,
                                source_v: FloatArray | None, soc: FloatArray | None

@@ -214,6 +214,30 @@ def _stepper(model: BatteryModel) -> Callable[..., tuple[FloatArray, FloatArray,
     return step_and_observe
 
 
+def _runner(model: BatteryModel) -> Callable[..., tuple[FloatArray, FloatArray,
+                                                         FloatArray | float, FloatArray]]:
+    """The model's `simulate_steps` (`models.SteppingModel`), or `step_and_observe` in a loop."""
+    fused = getattr(model, 'simulate_steps', None)
+    if fused is not None:
+        return fused  # type: ignore[no-any-return]
+    step_and_observe = _stepper(model)
+
+    def simulate_steps(x: FloatArray, current_a: FloatArray, dt_s: float, n_steps: int, *,
+                       source_v: FloatArray | None = None, soc: FloatArray | None = None
+                       ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
+        es, socs = np.empty((n_steps, x.shape[0])), np.empty((n_steps, x.shape[0]))
+        rs: list[FloatArray | float] = []
+        for k in range(n_steps):
+            x, source_v, r, soc = step_and_observe(x, current_a, dt_s, source_v=source_v,
+                                                   soc=soc)
+            es[k], socs[k] = source_v, soc
+            rs.append(r)
+        if all(type(r) is float and r == rs[0] for r in rs):
+            return x, es, rs[0], socs
+        return x, es, np.array([np.broadcast_to(r, x.shape[:1]) for r in rs]), socs
+    return simulate_steps
+
+
 def _margin(e: FloatArray, r: FloatArray | float, current: FloatArray,
             v_eod_v: float) -> FloatArray:
     """Terminal voltage minus the cut-off; -inf where the current is NaN (collapsed)."""
@@ -320,7 +344,75 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
     t = 0.0
     n_steps = 0
     h_next = dt_s
+    simulate_steps = _runner(model)
+    run_rows = getattr(model, 'run_to_bound', None)
     while rows.size and t < horizon_s:
+        # Inside a current leg with fixed steps: a run of steps in one call, the EOD searched
+        # for afterwards (rows that end in it are simulated to its end and then dropped).
+        n_run = 0 if adaptive or power else _steps_inside(t, dt_s, min(end_j, horizon_s))
+        if n_run >= _MIN_RUN and run_rows is not None and rows.size <= _ROW_RUN_LIMIT:
+            # Few rows: each runs on floats in the model until its EOD or the run's end.
+            states, sources, socs, dvs, dss, alive = [], [], [], [], [], []
+            longest = 0
+            for a, (row, i_a, e_a, s_a, dv_a, ds_a) in enumerate(zip(
+                    xa.tolist(), ia.tolist(), ea.tolist(), soca.tolist(), dva.tolist(),
+                    dsa.tolist())):
+                res = run_rows(row, i_a, dt_s, n_run, v_eod_v=v_eod_v, soc_floor=soc_floor,
+                               source_v=e_a, soc=s_a, dv=dv_a, ds=ds_a)
+                longest = max(longest, res.n_steps)
+                if res.dv_last <= 0.0 or res.ds_last <= 0.0:
+                    frac, crit = _crossing(res.dv_prev, res.dv_last, res.ds_prev, res.ds_last)
+                    time_to_eod[rows[a]] = t + (res.n_steps - 1 + frac) * dt_s
+                    code[rows[a]] = crit
+                    continue
+                alive.append(a)
+                states.append(res.x)
+                sources.append(res.source_v)
+                socs.append(res.soc)
+                dvs.append(res.dv_last)
+                dss.append(res.ds_last)
+            if len(alive) < rows.size:
+                rows, ia = rows[alive], ia[alive]
+                mult_a, load = mult_a[alive], load[alive]
+            xa = np.array(states, dtype=float).reshape(len(alive), x.shape[1])
+            ea, soca, dva, dsa = (np.array(v, dtype=float) for v in (sources, socs, dvs, dss))
+            t += n_run * dt_s
+            n_steps += n_run if alive else longest
+            continue
+        if n_run >= _MIN_RUN:
+            n_run = min(n_run, _MAX_RUN)
+            x1, e_run, r_run, soc_run = simulate_steps(xa, ia, dt_s, n_run, source_v=ea,
+                                                       soc=soca)
+            dv_run = (e_run - v_eod_v if type(r_run) is float and r_run == 0.0
+                      else e_run - r_run * ia - v_eod_v)
+            ds_run = soc_run - soc_floor
+            hit = (dv_run <= 0) | (ds_run <= 0)
+            ended = hit.any(axis=0)
+            if ended.any():
+                cols = np.flatnonzero(ended)
+                k = hit.argmax(axis=0)[cols]
+                before = np.maximum(k - 1, 0)
+                dv0 = np.where(k > 0, dv_run[before, cols], dva[cols])
+                ds0 = np.where(k > 0, ds_run[before, cols], dsa[cols])
+                dv1, ds1 = dv_run[k, cols], ds_run[k, cols]
+                with np.errstate(divide='ignore', invalid='ignore'):
+                    fv = np.where(dv1 <= 0, dv0 / (dv0 - dv1), np.inf)
+                    fs = np.where(ds1 <= 0, ds0 / (ds0 - ds1), np.inf)
+                fv = np.where(np.isfinite(fv), np.clip(fv, 0.0, 1.0), np.inf)
+                fs = np.where(np.isfinite(fs), np.clip(fs, 0.0, 1.0), np.inf)
+                idx = rows[cols]
+                time_to_eod[idx] = t + (k + np.minimum(fv, fs)) * dt_s
+                code[idx] = np.where(fs < fv, _SOC, _VOLTAGE)
+                keep = ~ended
+                rows, x1, ia = rows[keep], x1[keep], ia[keep]
+                mult_a, load = mult_a[keep], load[keep]
+            else:
+                keep = slice(None)
+            xa, dva, dsa = x1, dv_run[-1][keep], ds_run[-1][keep]
+            ea, soca = e_run[-1][keep], soc_run[-1][keep]
+            t += n_run * dt_s
+            n_steps += n_run
+            continue
         h = min(h_next, end_j - t, horizon_s - t)
         t1 = end_j if h == end_j - t else t + h
         x1, e, r, soc1 = step_and_observe(xa, ia, h, source_v=ea, soc=soca)
@@ -363,6 +455,34 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
         n_steps += 1
     return EodSimulation(time_to_eod_s=time_to_eod,
                          criteria=tuple(CRITERIA[c] for c in code), n_steps=n_steps)
+
+
+# Runs of fixed steps inside a current leg (`simulate_steps`): at least this many steps (else
+# step by step), at most this many (the rows that end early are simulated to the run's end).
+_MIN_RUN = 4
+_MAX_RUN = 64
+# Up to this many rows, a run goes row by row through the model's float kernel (`run_to_bound`):
+# a microsecond or two per row and step against about a microsecond per numpy call for all rows.
+_ROW_RUN_LIMIT = 27
+
+
+def _crossing(dv0: float, dv1: float, ds0: float, ds1: float) -> tuple[float, int]:
+    """Where in a step the margins cross zero (a fraction in [0, 1]) and by which criterion.
+
+    The floats' version of the interpolation in `simulate_plan_to_eod`'s time loop.
+    """
+    fv = dv0 / (dv0 - dv1) if dv1 <= 0.0 and dv0 != dv1 else math.inf
+    fs = ds0 / (ds0 - ds1) if ds1 <= 0.0 and ds0 != ds1 else math.inf
+    fv = min(max(fv, 0.0), 1.0) if math.isfinite(fv) else math.inf
+    fs = min(max(fs, 0.0), 1.0) if math.isfinite(fs) else math.inf
+    return min(fv, fs), _SOC if fs < fv else _VOLTAGE
+
+
+def _steps_inside(t: float, dt_s: float, end: float) -> int:
+    """How many whole steps of `dt_s` from `t` end before `end` with a step to spare."""
+    if not math.isfinite(end):
+        return _MAX_RUN
+    return max(int((end - t) / dt_s) - 2, 0)
 
 
 def _adaptive_step(dv0: FloatArray, dv_cont: FloatArray, dv1: FloatArray, ds0: FloatArray,

@@ -16,7 +16,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
@@ -152,16 +152,23 @@ def check_executor(name: str) -> str:
     return name
 
 
+def make_executor(kind: str) -> Executor:
+    """The executor `kind` names (one of EXECUTORS). Drive it with spin_once in a loop:
+    EventsExecutor.spin() in rclpy 7.1.6 dispatches no callbacks here."""
+    if check_executor(kind) == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def _spin(node: Node) -> None:
     """Spin `node` with the executor its `executor` parameter names (if it declares one)."""
     kind = node.get_parameter('executor').value if node.has_parameter('executor') else ''
     if kind != 'events':
         rclpy.spin(node)
         return
-    from rclpy.experimental import EventsExecutor
-    executor = EventsExecutor()
+    executor = make_executor(kind)
     executor.add_node(node)
-    # spin_once in a loop: EventsExecutor.spin() in rclpy 7.1.6 dispatches no callbacks here.
     while rclpy.ok():
         executor.spin_once(timeout_sec=0.5)
 

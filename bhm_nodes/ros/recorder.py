@@ -8,6 +8,7 @@ with its summary) on SIGINT or SIGTERM.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import signal
 import sys
@@ -17,14 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from bhm_nodes.io import RecordingError, typestore
-from bhm_nodes.ros.common import ConfigError, Param, declare
+from bhm_nodes.ros.common import EXECUTOR_PARAM, ConfigError, Param, declare, make_executor
 
 PARAMS = (
     Param('output', '', 'bag directory to create (must not exist yet)'),
@@ -32,6 +32,9 @@ PARAMS = (
     Param('exclude', ['/rosout', '/parameter_events'], 'topics never recorded'),
     Param('discovery_period_s', 0.2, 'how often to look for new topics, s (wall time)',
           0.01, 60.0),
+    # The C++ EventsExecutor takes about half the CPU per message of the Python one: a recorder
+    # of several batteries at hundreds of hertz keeps up on a loaded two-core computer with it.
+    dataclasses.replace(EXECUTOR_PARAM, default='events'),
 )
 
 
@@ -46,6 +49,7 @@ class Recorder(Node):
     def __init__(self) -> None:
         super().__init__('recorder')
         p = declare(self, PARAMS)
+        self.executor_kind = p['executor']
         if not p['output']:
             raise ConfigError("parameter 'output' is required (a bag directory to create)")
         self.output = Path(p['output'])
@@ -91,8 +95,10 @@ class Recorder(Node):
             i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = bool(infos) and all(
             i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        # Reliable topics are kept whole: a recorder that falls behind slows their publishers
+        # down (DDS flow control) instead of losing messages. Best effort cannot be lossless.
         return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=2000,
+            history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=2000,
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
@@ -134,7 +140,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = Recorder()
-        executor = SingleThreadedExecutor()
+        executor = make_executor(node.executor_kind)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
