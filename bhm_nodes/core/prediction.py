@@ -394,12 +394,7 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
                 before = np.maximum(k - 1, 0)
                 dv0 = np.where(k > 0, dv_run[before, cols], dva[cols])
                 ds0 = np.where(k > 0, ds_run[before, cols], dsa[cols])
-                dv1, ds1 = dv_run[k, cols], ds_run[k, cols]
-                with np.errstate(divide='ignore', invalid='ignore'):
-                    fv = np.where(dv1 <= 0, dv0 / (dv0 - dv1), np.inf)
-                    fs = np.where(ds1 <= 0, ds0 / (ds0 - ds1), np.inf)
-                fv = np.where(np.isfinite(fv), np.clip(fv, 0.0, 1.0), np.inf)
-                fs = np.where(np.isfinite(fs), np.clip(fs, 0.0, 1.0), np.inf)
+                fv, fs = _crossing_fractions(dv0, dv_run[k, cols], ds0, ds_run[k, cols])
                 idx = rows[cols]
                 time_to_eod[idx] = t + (k + np.minimum(fv, fs)) * dt_s
                 code[idx] = np.where(fs < fv, _SOC, _VOLTAGE)
@@ -433,11 +428,7 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
         in_step = (dv_cont <= 0) | (ds1 <= 0)
         ended = in_step | (dv1 <= 0) if dv1 is not dv_cont else in_step
         if ended.any():
-            with np.errstate(divide='ignore', invalid='ignore'):
-                fv = np.where(dv_cont <= 0, dva / (dva - dv_cont), np.inf)
-                fs = np.where(ds1 <= 0, dsa / (dsa - ds1), np.inf)
-            fv = np.where(np.isfinite(fv), np.clip(fv, 0.0, 1.0), np.inf)
-            fs = np.where(np.isfinite(fs), np.clip(fs, 0.0, 1.0), np.inf)
+            fv, fs = _crossing_fractions(dva, dv_cont, dsa, ds1)
             idx = rows[ended]
             time_to_eod[idx] = np.where(in_step, t + np.minimum(fv, fs) * (t1 - t), t1)[ended]
             code[idx] = np.where(in_step & (fs < fv), _SOC, _VOLTAGE)[ended]
@@ -466,11 +457,23 @@ _MAX_RUN = 64
 _ROW_RUN_LIMIT = 27
 
 
-def _crossing(dv0: float, dv1: float, ds0: float, ds1: float) -> tuple[float, int]:
-    """Where in a step the margins cross zero (a fraction in [0, 1]) and by which criterion.
+def _crossing_fractions(dv0: FloatArray, dv1: FloatArray, ds0: FloatArray,
+                        ds1: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Where in a step the voltage and SOC margins cross zero: fractions in [0, 1], or inf.
 
-    The floats' version of the interpolation in `simulate_plan_to_eod`'s time loop.
+    Linear interpolation between the margins at the step's start (`*0`) and end (`*1`); inf
+    for a margin still above zero at the end.
     """
+    with np.errstate(divide='ignore', invalid='ignore'):
+        fv = np.where(dv1 <= 0, dv0 / (dv0 - dv1), np.inf)
+        fs = np.where(ds1 <= 0, ds0 / (ds0 - ds1), np.inf)
+    fv = np.where(np.isfinite(fv), np.clip(fv, 0.0, 1.0), np.inf)
+    fs = np.where(np.isfinite(fs), np.clip(fs, 0.0, 1.0), np.inf)
+    return fv, fs
+
+
+def _crossing(dv0: float, dv1: float, ds0: float, ds1: float) -> tuple[float, int]:
+    """`_crossing_fractions` of one row on floats: the earlier fraction and its criterion."""
     fv = dv0 / (dv0 - dv1) if dv1 <= 0.0 and dv0 != dv1 else math.inf
     fs = ds0 / (ds0 - ds1) if ds1 <= 0.0 and ds0 != ds1 else math.inf
     fv = min(max(fv, 0.0), 1.0) if math.isfinite(fv) else math.inf

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 import pytest
 
-from bhm_nodes.core.battery import Battery, load_battery
+from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, load_flight_plan
 from bhm_nodes.core.models import BatteryModel, current_for_power, simulate
 from bhm_nodes.core.prediction import (
@@ -21,16 +21,6 @@ from bhm_nodes.sim.flight import power_profile
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 MISSIONS = CONFIG / 'missions'
-
-
-@pytest.fixture(scope='module')
-def thevenin() -> Battery:
-    return load_battery(CONFIG / 'battery_paper000_6s.yaml')
-
-
-@pytest.fixture(scope='module')
-def edge() -> Battery:
-    return load_battery(CONFIG / 'battery_paper002_edge540t.yaml')
 
 
 def constant(kind: str, value: float, uncertainty: float = 0.3) -> FlightPlan:

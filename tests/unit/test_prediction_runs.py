@@ -9,30 +9,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from bhm_nodes.core import prediction
-from bhm_nodes.core.battery import Battery, load_battery
+from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, KIND_CURRENT, KIND_POWER
 from bhm_nodes.core.models import BatteryModel, NasaCircuitModel
 from bhm_nodes.core.prediction import predict_unscented, simulate_plan_to_eod
-
-CONFIG = Path(__file__).resolve().parents[2] / 'config'
-
-
-@pytest.fixture(scope='module')
-def thevenin() -> Battery:
-    return load_battery(CONFIG / 'battery_paper000_6s.yaml')
-
-
-@pytest.fixture(scope='module')
-def edge() -> Battery:
-    return load_battery(CONFIG / 'battery_paper002_edge540t.yaml')
-
 
 class PlainModel:
     """A model without the run kernels: the simulator steps it one step at a time."""
