@@ -96,6 +96,7 @@ class _Estimator:
         self._one = _single_state(model)
         # (dt, soc gradient) -> discrete process noise; the sample time mostly repeats.
         self._q_last: tuple[float, bytes, FloatArray] | None = None
+        self._q_parts: tuple[bytes, FloatArray, FloatArray | None, float] | None = None
         self.x = model.initial_state(1.0)
         self.p = np.diag(np.square(tuning.initial_std))
 
@@ -127,13 +128,21 @@ class _Estimator:
         last = self._q_last
         if last is not None and last[0] == dt_s and last[1] == key:
             return last[2]
-        q = self._q_density * dt_s
-        qd = np.diag(q)
-        if g is not None:
+        # Real stamps make every dt a little different: what does not depend on dt is kept
+        # for the gradient it was made for (the same values as computing it anew).
+        parts = self._q_parts
+        if parts is None or parts[0] != key:
+            outer = None if g is None else np.outer(g, g)
+            scale = 1.0 if g is None else max(float(g @ g), 1e-300) ** 2
+            parts = self._q_parts = (key, np.diag(self._q_density), outer, scale)
+        _, diag, outer, scale = parts
+        # `diag(q) dt` is `diag(q dt)` for a finite dt (0 dt = 0 off the diagonal).
+        qd = diag * dt_s if math.isfinite(dt_s) else np.diag(self._q_density * dt_s)
+        if outer is not None:
             # Current-sensor noise integrates into SOC: var = (sigma_i * dt / Q)^2 per step,
             # along the SOC direction of the state.
             sigma_soc = self.tuning.current_noise_std_a * dt_s / (self.model.capacity_ah * 3600.0)
-            qd = qd + np.outer(g, g) * sigma_soc ** 2 / max(float(g @ g), 1e-300) ** 2
+            qd = qd + outer * sigma_soc ** 2 / scale
         qd.flags.writeable = False   # shared by the steps that reuse it
         self._q_last = (dt_s, key, qd)
         return qd
