@@ -45,7 +45,7 @@ demo: setup
 	$(VENV)/bin/bhm-demo
 
 test: setup
-	$(PY) -m pytest -n 2 --dist loadgroup
+	$(PY) -m pytest -n 2
 
 test-fast: setup
 	$(PY) -m pytest tests/unit
