@@ -19,7 +19,12 @@ All samples are simulated together (rows are samples): one call per time step fo
 still discharging, whatever their number: the model's `step_and_observe`
 (`models.SteppingModel`: the step, then the source, resistance and SOC of the new states, with
 the values of `step`, `source_and_resistance` and `soc` and what they share computed once), or
-those three calls for a model without it. A power leg is solved for the current at every step
+those three calls for a model without it. Inside a current leg with fixed steps (no
+`max_dt_s`) the steps go in runs instead, up to the step before the leg's end: a few rows
+(`_ROW_RUN_LIMIT`) each through the model's float kernel `run_to_bound`, which stops at the
+row's EOD; more rows through `simulate_steps` (`_MAX_RUN` steps of all rows in one call, the EOD
+searched for afterwards); without those methods, `step_and_observe` in a loop. A run gives what
+single steps give (to rounding for the float kernels). A power leg is solved for the current at every step
 (`i = P/v`, as `models.current_for_power`, from the `(e, r)` already computed for the voltage);
 a current leg is applied as it is. EOD is the first time the terminal voltage reaches `v_eod_v`
 or the SOC `soc_floor`, whichever comes first; the crossing is interpolated linearly inside the
