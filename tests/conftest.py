@@ -22,8 +22,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
                 item.add_marker(getattr(pytest.mark, marker))
 
 
+@pytest.hookimpl(optionalhook=True)   # a hook of pytest-xdist: unknown without it
 def pytest_xdist_make_scheduler(config: pytest.Config, log: Any) -> Any:
-    """Scopes: all of tests/integration as one, else each test module."""
+    """Scopes: all of tests/integration as one, else each test module (whatever `--dist`)."""
     from xdist.scheduler import LoadScopeScheduling
 
     class IntegrationTogether(LoadScopeScheduling):

@@ -108,24 +108,39 @@ class SteppingModel(BatteryModel, Protocol):
         float where it is the same for every row.
         """
 
+
+class RunningModel(BatteryModel, Protocol):
+    """A `BatteryModel` that runs many steps of all rows in one call (optional, like the next).
+
+    For the simulators' runs of fixed steps inside a current leg (`bhm_nodes.core.prediction`);
+    without it they call `step_and_observe` in a loop.
+    """
+
     def simulate_steps(self, x: FloatArray, current_a: FloatArray, dt_s: float, n_steps: int,
                        *, source_v: FloatArray | None = None, soc: FloatArray | None = None
                        ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
         """`step_and_observe` `n_steps` times under the same current: `(x_n, e, r, soc)`.
 
-        Optional, for the simulators' runs of fixed steps inside a current leg. `x_n` is the
-        last state; `e`, `soc` (and `r`, unless it is one float for all) have shape
-        `(n_steps, m)`: row `k` observes the state after step `k + 1`.
+        `x_n` is the last state; `e`, `soc` (and `r`, unless it is one float for all) have
+        shape `(n_steps, m)`: row `k` observes the state after step `k + 1`.
         """
+
+
+class RowRunningModel(BatteryModel, Protocol):
+    """A `BatteryModel` that runs one state on floats until a bound (optional).
+
+    For the simulators' runs of few rows inside a current leg; without it they use the array
+    runs (`RunningModel`, or `step_and_observe` in a loop).
+    """
 
     def run_to_bound(self, x: list[float], current_a: float, dt_s: float, n_max: int, *,
                      v_eod_v: float, soc_floor: float, source_v: float, soc: float,
                      dv: float, ds: float) -> BoundRun:
         """Step one state (floats) under a constant current until a bound, at most `n_max` steps.
 
-        Optional, for the simulators' runs of few rows: the run stops after the first step whose
-        terminal voltage at `current_a` is `<= v_eod_v` or whose SOC is `<= soc_floor`.
-        `source_v`, `soc` are those of `x`, and `dv`, `ds` its margins (as `BoundRun`).
+        The run stops after the first step whose terminal voltage at `current_a` is
+        `<= v_eod_v` or whose SOC is `<= soc_floor`. `source_v`, `soc` are those of `x`, and
+        `dv`, `ds` its margins (as `BoundRun`).
         """
 
 

@@ -20,7 +20,7 @@ still discharging, whatever their number: the model's `step_and_observe`
 (`models.SteppingModel`: the step, then the source, resistance and SOC of the new states, with
 the values of `step`, `source_and_resistance` and `soc` and what they share computed once), or
 those three calls for a model without it. Inside a current leg with fixed steps (no
-`max_dt_s`) the steps go in runs instead, up to the step before the leg's end: a few rows
+`max_dt_s`) the steps go in runs instead, up to two steps before the leg's end: a few rows
 (`_ROW_RUN_LIMIT`) each through the model's float kernel `run_to_bound`, which stops at the
 row's EOD; more rows through `simulate_steps` (`_MAX_RUN` steps of all rows in one call, the EOD
 searched for afterwards); without those methods, `step_and_observe` in a loop. A run gives what
@@ -406,12 +406,14 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
                 keep = ~ended
                 rows, x1, ia = rows[keep], x1[keep], ia[keep]
                 mult_a, load = mult_a[keep], load[keep]
+                # The steps taken: all of the run unless its last rows ended in it.
+                n_done = n_run if rows.size else int(k.max()) + 1
             else:
-                keep = slice(None)
+                keep, n_done = slice(None), n_run
             xa, dva, dsa = x1, dv_run[-1][keep], ds_run[-1][keep]
             ea, soca = e_run[-1][keep], soc_run[-1][keep]
             t += n_run * dt_s
-            n_steps += n_run
+            n_steps += n_done
             continue
         h = min(h_next, end_j - t, horizon_s - t)
         t1 = end_j if h == end_j - t else t + h
@@ -487,9 +489,8 @@ def _crossing(dv0: float, dv1: float, ds0: float, ds1: float) -> tuple[float, in
 
 
 def _steps_inside(t: float, dt_s: float, end: float) -> int:
-    """How many whole steps of `dt_s` from `t` end before `end` with a step to spare."""
-    if not math.isfinite(end):
-        return _MAX_RUN
+    """How many whole steps of `dt_s` from `t` end before `end` (finite), leaving at least two
+    to the single steps (which find the leg's end with their tolerance)."""
     return max(int((end - t) / dt_s) - 2, 0)
 
 

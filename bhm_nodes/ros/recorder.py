@@ -18,13 +18,15 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from bhm_nodes.io import RecordingError, typestore
-from bhm_nodes.ros.common import EXECUTOR_PARAM, ConfigError, Param, declare, make_executor
+from bhm_nodes.ros.common import (EXECUTOR_PARAM, ConfigError, Param, check_executor, declare,
+                                  make_executor)
 
 PARAMS = (
     Param('output', '', 'bag directory to create (must not exist yet)'),
@@ -49,7 +51,7 @@ class Recorder(Node):
     def __init__(self) -> None:
         super().__init__('recorder')
         p = declare(self, PARAMS)
-        self.executor_kind = p['executor']
+        self.executor_kind = check_executor(p['executor'])
         if not p['output']:
             raise ConfigError("parameter 'output' is required (a bag directory to create)")
         self.output = Path(p['output'])
@@ -95,8 +97,10 @@ class Recorder(Node):
             i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = bool(infos) and all(
             i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-        # Reliable topics are kept whole: a recorder that falls behind slows their publishers
-        # down (DDS flow control) instead of losing messages. Best effort cannot be lossless.
+        # Reliable topics are kept whole on this side (KEEP_ALL; the depth then does not apply):
+        # a recorder that falls behind loses nothing of a KEEP_ALL publisher (sensor_replay),
+        # which it slows down instead (DDS flow control); a KEEP_LAST publisher drops its oldest
+        # unacknowledged samples past its depth. Best effort cannot be lossless.
         return QoSProfile(
             history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=2000,
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
@@ -137,6 +141,7 @@ def main(args: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     logger = rclpy.logging.get_logger('recorder')
     node: Recorder | None = None
+    executor: Executor | None = None
     code = 0
     try:
         node = Recorder()
@@ -155,6 +160,8 @@ def main(args: list[str] | None = None) -> int:
         logger.fatal(f'cannot record: {err}')
         code = 1
     finally:
+        if executor is not None:   # detach the node before its entities go
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

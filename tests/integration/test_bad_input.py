@@ -120,6 +120,16 @@ def test_a_bad_parameter_stops_the_node_with_one_clear_line(
     assert 'Traceback' not in result.stderr
 
 
+def test_a_recorder_with_a_bad_executor_creates_no_bag(ros_env: dict[str, str],
+                                                       tmp_path: Path) -> None:
+    bag = tmp_path / 'run'
+    result = run_node('recorder', ros_env, f'output:={bag}', 'executor:=fast')
+    assert result.returncode == 1
+    (line,) = fatal_lines(result)
+    assert "parameter 'executor' must be one of" in line
+    assert not bag.exists()   # the same output can be used once the parameter is mended
+
+
 def test_a_battery_file_with_a_missing_key(ros_env: dict[str, str], tmp_path: Path) -> None:
     text = packaged_battery_file().read_text().replace('  r0_ohm: 0.0703\n', '')
     bad = tmp_path / 'battery.yaml'

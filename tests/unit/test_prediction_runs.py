@@ -1,9 +1,11 @@
 """The simulators' runs of fixed steps inside a current leg agree with stepping one at a time.
 
 `simulate_plan_to_eod` has three ways through a current leg with fixed steps: row by row through
-the model's float kernel (`run_to_bound`, few rows), runs of array steps (`simulate_steps`,
-many rows), and single steps (leg boundaries, power legs, adaptive steps). They must give the
-same EODs and criteria: the float kernels to rounding (math.exp), the others exactly.
+the model's float kernel (`run_to_bound`, few rows), runs of array steps (`simulate_steps`, or
+`step_and_observe` in a loop; many rows), and single steps (leg boundaries, power legs, adaptive
+steps; the reference here, with the runs switched off). They must give the same EODs, criteria
+and step counts: the float kernels to rounding (math.exp against numpy's exp), the array runs to
+the rounding of their time bookkeeping (`t + k dt` against `t` summed step by step).
 """
 from __future__ import annotations
 
@@ -49,7 +51,8 @@ CUT_OFFS = {'edge': (17.0, 17.7), 'thevenin': (20.0, 20.4)}   # mostly SOC floor
 
 @pytest.mark.parametrize('n_rows', [1, 7, 21, 40])
 @pytest.mark.parametrize('which', ['edge', 'thevenin'])
-def test_runs_agree_with_single_steps(request: pytest.FixtureRequest, which: str,
+def test_runs_agree_with_single_steps(request: pytest.FixtureRequest,
+                                      monkeypatch: pytest.MonkeyPatch, which: str,
                                       n_rows: int) -> None:
     battery = request.getfixturevalue(which)
     # Rows from nearly empty to full: some end in the first run, by voltage or by the floor,
@@ -63,11 +66,16 @@ def test_runs_agree_with_single_steps(request: pytest.FixtureRequest, which: str
         kwargs = dict(multipliers=mult, v_eod_v=v_eod, soc_floor=0.2, dt_s=1.0,
                       horizon_s=1300.0)
         fast = simulate_plan_to_eod(battery.model, x0, plan, **kwargs)
-        ref = simulate_plan_to_eod(PlainModel(battery.model), x0, plan, **kwargs)
         arrays = simulate_plan_to_eod(PlainModel(battery.model, keep=('simulate_steps',)), x0,
                                       plan, **kwargs)
+        loop = simulate_plan_to_eod(PlainModel(battery.model), x0, plan, **kwargs)
+        with monkeypatch.context() as m:
+            m.setattr(prediction, '_MIN_RUN', 10 ** 9)   # no runs: single steps throughout
+            ref = simulate_plan_to_eod(battery.model, x0, plan, **kwargs)
         seen |= set(ref.criteria)
-        assert fast.criteria == ref.criteria == arrays.criteria
+        assert fast.criteria == ref.criteria == arrays.criteria == loop.criteria
+        assert fast.n_steps == ref.n_steps == arrays.n_steps == loop.n_steps
+        np.testing.assert_array_equal(loop.time_to_eod_s, arrays.time_to_eod_s)
         assert np.array_equal(np.isinf(fast.time_to_eod_s), np.isinf(ref.time_to_eod_s))
         finite = np.isfinite(ref.time_to_eod_s)
         np.testing.assert_allclose(fast.time_to_eod_s[finite], ref.time_to_eod_s[finite],
@@ -125,12 +133,16 @@ def test_row_kernel_without_math_exp_for_huge_exponents(edge: Battery) -> None:
     # math.exp raises OverflowError where numpy returns inf: such a model uses numpy's.
     model = edge.model
     assert isinstance(model, NasaCircuitModel)
-    wild = dataclasses.replace(model, rcp2=-800.0)
-    assert not wild._math_exp_safe and model._math_exp_safe
-    x0 = np.stack([wild.initial_state(0.9), wild.initial_state(0.5)])
-    plan = current_plan((1000.0, 20.0))
-    fast = simulate_plan_to_eod(wild, x0, plan, v_eod_v=17.0, horizon_s=3000.0)
-    ref = simulate_plan_to_eod(PlainModel(wild), x0, plan, v_eod_v=17.0, horizon_s=3000.0)
+    with np.errstate(over='ignore'):   # Rcp = inf at high SOC: a broken model, but no crash
+        wild = dataclasses.replace(model, rcp2=800.0)
+        assert not wild._math_exp_safe and model._math_exp_safe
+        with pytest.raises(OverflowError):
+            math.exp(wild.rcp2 * 0.95)
+        x0 = np.stack([wild.initial_state(0.95), wild.initial_state(0.5)])
+        plan = current_plan((1000.0, 20.0))
+        fast = simulate_plan_to_eod(wild, x0, plan, v_eod_v=17.0, horizon_s=3000.0)
+        ref = simulate_plan_to_eod(PlainModel(wild), x0, plan, v_eod_v=17.0, horizon_s=3000.0)
+    assert fast.criteria == ref.criteria
     np.testing.assert_allclose(fast.time_to_eod_s, ref.time_to_eod_s, atol=1e-6)
 
 
