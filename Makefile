@@ -15,7 +15,7 @@ MSG_FILES := $(wildcard msg_schemas/bhm_msgs/msg/*.msg) msg_schemas/bhm_msgs/CMa
 PKG_FILES := setup.py setup.cfg package.xml resource/bhm_nodes \
              $(shell find bhm_nodes config bags -type f -not -name '*.pyc' 2>/dev/null)
 
-.PHONY: setup demo test test-fast bench bags lock clean
+.PHONY: setup demo test test-fast bench bench-rcl-floor bags lock clean
 
 setup: $(VENV)/.stamp-pkg
 
@@ -54,6 +54,12 @@ test-fast: setup
 bench: setup
 	$(PY) bench/bench.py
 	$(PY) bench/latency.py --executor events
+
+# The floor of a compiled node: bench/latency.py with a C node on rcl (stand-in filter) in place of
+# `estimator` (needs cc and a shared libpython, as this Python has).
+bench-rcl-floor: setup
+	bash bench/rcl_floor/build.sh $(VENV) build/rcl_floor
+	$(PY) bench/latency.py --node-command build/rcl_floor/run.sh
 
 # Regenerate the shipped sample bag (needs only the project's own dependencies).
 bags: setup
