@@ -65,6 +65,11 @@ def estimator_statuses(probe: Probe) -> list[DiagnosticStatus]:
             if s.name == 'bhm/b1/estimator']
 
 
+def warning_levels(probe: Probe) -> set[bytes]:
+    """Levels of the estimator's statuses that are not about silence (the SOC and RUL levels)."""
+    return {s.level for s in estimator_statuses(probe) if 'no battery/state' not in s.message}
+
+
 @pytest.mark.parametrize(('reliability', 'executor'), [
     (ReliabilityPolicy.BEST_EFFORT, 'single_threaded'),
     (ReliabilityPolicy.RELIABLE, 'single_threaded'),
@@ -145,6 +150,10 @@ def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: P
                                             'wait_for_subscribers': 1, 'start_delay_s': 1.0})
     rec = read_recording(sample_bag())
     assert graph.wait('replay', timeout_s=60 + (rec.time_s[-1] - rec.time_s[0]) / rate) == 0
+    # Diagnostics come every second of wall time: the critical end of the flight (a few
+    # seconds at 50x) may fall between two of them on a loaded machine, but the next ones,
+    # after the last sample, still say it (before the silence timeout says something else).
+    probe.wait_for(lambda: DiagnosticStatus.ERROR in warning_levels(probe), 5.0)
     time.sleep(1.5)
 
     health = [m.power_supply_health for m in probe.get('/b1/bhm/battery_state')]
@@ -157,7 +166,6 @@ def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: P
     assert levels[0] == EodPrediction.WARNING_NONE and levels[-1] == EodPrediction.WARNING_CRITICAL
     assert levels == sorted(levels)     # hysteresis: the level only rises on a discharge
     assert 'critical' in eods[-1].warning_message
-    statuses = estimator_statuses(probe)
-    assert {DiagnosticStatus.WARN, DiagnosticStatus.ERROR} <= {s.level for s in statuses}
+    assert {DiagnosticStatus.WARN, DiagnosticStatus.ERROR} <= warning_levels(probe)
     prog = [s for a in probe.get('/diagnostics') for s in a.status if s.name == 'bhm/b1/prognoser']
     assert prog[-1].level == DiagnosticStatus.ERROR
