@@ -513,7 +513,7 @@ class _SocFirstState:
     def run_to_bound(self, x: list[float], current_a: float, dt_s: float, n_max: int, *,
                      v_eod_v: float, soc_floor: float, source_v: float, soc: float,
                      dv: float, ds: float) -> BoundRun:
-        """`SteppingModel.run_to_bound` with the float kernels (the array methods' values)."""
+        """`RowRunningModel.run_to_bound` with the float kernels (the array methods' values)."""
         step, volt = self._step_floats, self._voltage_floats
         state = tuple(x)
         dv_prev, ds_prev = dv, ds
@@ -1188,41 +1188,18 @@ class NasaCircuitModel:
         """
         if x.ndim == 2 and x.shape[0] <= _FEW_SIM_ROWS:
             return self._step_and_observe_rows(x, current_a, float(dt_s), source_v, soc)
-        qmax, cmax, cs, tau_s = self.qmax_c, self.cmax_c, self.cs_f, self.rs_ohm * self.cs_f
-        qb, qcp, qcs = x[..., 0], x[..., 1], x[..., 2]
-        const = self._ccp_constant
-        s = 1.0 - (qmax - qb) / cmax if soc is None else soc
-        if source_v is None:
-            sc = _clip01(s)
-            ccp = self.ccp0_f if const else self._ccp(sc)
-            source_v = qb / self._cb(sc) - qcp / ccp - qcs / cs
-        ib = current_a + source_v / self.rp_ohm
-        sm = _clip01(s - current_a * dt_s / (2.0 * cmax))
-        rcp = self._rcp(sm)
-        tau_cp = rcp * self.ccp0_f if const else rcp * self._ccp(sm)
-        a_cp = np.exp(-dt_s / tau_cp)
-        a_s = _exp_decay(dt_s, tau_s)
-        out = np.empty(x.shape)
-        qb1 = out[..., 0]
-        qcp1 = out[..., 1]
-        qcs1 = out[..., 2]
-        np.subtract(qb, ib * dt_s, out=qb1)
-        np.add(a_cp * qcp, tau_cp * (1.0 - a_cp) * ib, out=qcp1)
-        np.add(a_s * qcs, tau_s * (1.0 - a_s) * ib, out=qcs1)
-        s1 = 1.0 - (qmax - qb1) / cmax
-        sc1 = _clip01(s1)
-        ccp1 = self.ccp0_f if const else self._ccp(sc1)
-        e1 = qb1 / self._cb(sc1) - qcp1 / ccp1 - qcs1 / cs
-        return out, e1, 0.0, s1
+        x_next, e, r, s = self.simulate_steps(x, current_a, float(dt_s), 1, source_v=source_v,
+                                              soc=soc)
+        return x_next, e[0], r, s[0]
 
     def simulate_steps(self, x: FloatArray, current_a: FloatArray, dt_s: float, n_steps: int,
                        *, source_v: FloatArray | None = None, soc: FloatArray | None = None
                        ) -> tuple[FloatArray, FloatArray, float, FloatArray]:
-        """`SteppingModel.simulate_steps`: `n_steps` of `step_and_observe`'s array operations.
+        """`RunningModel.simulate_steps`; one step of it is `step_and_observe` of many rows.
 
-        The same values as `step_and_observe` called `n_steps` times (the same operations in the
-        same order), with what does not change over the run (the current's SOC drift, the `Cs`
-        branch) computed once.
+        What does not change over the run (the current's SOC drift, the `Cs` branch) is computed
+        once. A few rows' `step_and_observe` (`_step_and_observe_rows`) does the same operations
+        on floats, with the same values.
         """
         (qmax, cmax, cb0, cb1, cb2, cb3, const, ccp0, ccp1, ccp2, cs, rp, rcp0, rcp1, rcp2,
          tau_s) = self._floats
@@ -1264,7 +1241,7 @@ class NasaCircuitModel:
     def run_to_bound(self, x: list[float], current_a: float, dt_s: float, n_max: int, *,
                      v_eod_v: float, soc_floor: float, source_v: float, soc: float,
                      dv: float, ds: float) -> BoundRun:
-        """`SteppingModel.run_to_bound`: `step_and_observe`'s operations on floats.
+        """`RowRunningModel.run_to_bound`: `simulate_steps`' operations on floats.
 
         With `math.exp` (a few times faster than numpy's on one number, and within an ulp of
         it), so a run agrees with the array methods to rounding, not bit for bit.

@@ -357,32 +357,25 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
         n_run = 0 if adaptive or power else _steps_inside(t, dt_s, min(end_j, horizon_s))
         if n_run >= _MIN_RUN and run_rows is not None and rows.size <= _ROW_RUN_LIMIT:
             # Few rows: each runs on floats in the model until its EOD or the run's end.
-            states, sources, socs, dvs, dss, alive = [], [], [], [], [], []
-            longest = 0
-            for a, (row, i_a, e_a, s_a, dv_a, ds_a) in enumerate(zip(
-                    xa.tolist(), ia.tolist(), ea.tolist(), soca.tolist(), dva.tolist(),
-                    dsa.tolist())):
-                res = run_rows(row, i_a, dt_s, n_run, v_eod_v=v_eod_v, soc_floor=soc_floor,
-                               source_v=e_a, soc=s_a, dv=dv_a, ds=ds_a)
-                longest = max(longest, res.n_steps)
-                if res.dv_last <= 0.0 or res.ds_last <= 0.0:
-                    frac, crit = _crossing(res.dv_prev, res.dv_last, res.ds_prev, res.ds_last)
-                    time_to_eod[rows[a]] = t + (res.n_steps - 1 + frac) * dt_s
-                    code[rows[a]] = crit
-                    continue
-                alive.append(a)
-                states.append(res.x)
-                sources.append(res.source_v)
-                socs.append(res.soc)
-                dvs.append(res.dv_last)
-                dss.append(res.ds_last)
-            if len(alive) < rows.size:
-                rows, ia = rows[alive], ia[alive]
-                mult_a, load = mult_a[alive], load[alive]
-            xa = np.array(states, dtype=float).reshape(len(alive), x.shape[1])
-            ea, soca, dva, dsa = (np.array(v, dtype=float) for v in (sources, socs, dvs, dss))
+            runs = [run_rows(row, i_a, dt_s, n_run, v_eod_v=v_eod_v, soc_floor=soc_floor,
+                             source_v=e_a, soc=s_a, dv=dv_a, ds=ds_a)
+                    for row, i_a, e_a, s_a, dv_a, ds_a in zip(
+                        xa.tolist(), ia.tolist(), ea.tolist(), soca.tolist(), dva.tolist(),
+                        dsa.tolist())]
+            n_run_rows, _, ea, soca, dv0, dva, ds0, dsa = (
+                np.array(v, dtype=float) for v in zip(*runs))
+            ended = (dva <= 0) | (dsa <= 0)
+            if ended.any():
+                fv, fs = _crossing_fractions(dv0[ended], dva[ended], ds0[ended], dsa[ended])
+                time_to_eod[rows[ended]] = t + (n_run_rows[ended] - 1 + np.minimum(fv, fs)) * dt_s
+                code[rows[ended]] = np.where(fs < fv, _SOC, _VOLTAGE)
+                keep = ~ended
+                rows, ia, ea, soca, dva, dsa = (v[keep] for v in (rows, ia, ea, soca, dva, dsa))
+                mult_a, load = mult_a[keep], load[keep]
+            xa = np.array([r.x for r, e in zip(runs, ended) if not e],
+                          dtype=float).reshape(rows.size, x.shape[1])
             t += n_run * dt_s
-            n_steps += n_run if alive else longest
+            n_steps += n_run if rows.size else int(n_run_rows.max())
             continue
         if n_run >= _MIN_RUN:
             n_run = min(n_run, _MAX_RUN)
@@ -477,15 +470,6 @@ def _crossing_fractions(dv0: FloatArray, dv1: FloatArray, ds0: FloatArray,
     fv = np.where(np.isfinite(fv), np.clip(fv, 0.0, 1.0), np.inf)
     fs = np.where(np.isfinite(fs), np.clip(fs, 0.0, 1.0), np.inf)
     return fv, fs
-
-
-def _crossing(dv0: float, dv1: float, ds0: float, ds1: float) -> tuple[float, int]:
-    """`_crossing_fractions` of one row on floats: the earlier fraction and its criterion."""
-    fv = dv0 / (dv0 - dv1) if dv1 <= 0.0 and dv0 != dv1 else math.inf
-    fs = ds0 / (ds0 - ds1) if ds1 <= 0.0 and ds0 != ds1 else math.inf
-    fv = min(max(fv, 0.0), 1.0) if math.isfinite(fv) else math.inf
-    fs = min(max(fs, 0.0), 1.0) if math.isfinite(fs) else math.inf
-    return min(fv, fs), _SOC if fs < fv else _VOLTAGE
 
 
 def _steps_inside(t: float, dt_s: float, end: float) -> int:
