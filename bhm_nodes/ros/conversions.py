@@ -42,8 +42,16 @@ def _sec_nanosec(t_s: float) -> tuple[int, int]:
 
 def sample_from_battery_state(msg: BatteryState) -> Sample:
     """Core sample from a BatteryState: current sign flipped to discharge positive."""
-    return Sample(t_s=time_to_s(msg.header.stamp), voltage_v=float(msg.voltage),
-                  current_a=-float(msg.current), temperature_c=float(msg.temperature))
+    stamp = msg.header.stamp
+    return sample_from_numbers(stamp.sec, stamp.nanosec, msg.voltage, msg.current,
+                               msg.temperature)
+
+
+def sample_from_numbers(sec: int, nanosec: int, voltage: float, current: float,
+                        temperature: float) -> Sample:
+    """Core sample from a BatteryState's stamp and numbers as they are (ROS current sign)."""
+    return Sample(t_s=float(sec) + 1e-9 * float(nanosec), voltage_v=float(voltage),
+                  current_a=-float(current), temperature_c=float(temperature))
 
 
 def battery_state_from_sample(sample: Sample, *, frame_id: str = '') -> BatteryState:
@@ -86,19 +94,9 @@ def soc_estimate_msg(est: SocEstimate, *, frame_id: str, capacity_ah: float, mod
     header = msg.header
     header.stamp.sec, header.stamp.nanosec = _sec_nanosec(est.t_s)
     header.frame_id = frame_id
-    soc, soc_std, capacity = est.soc, est.soc_std, float(capacity_ah)
-    msg.soc = soc
-    msg.soc_std = soc_std
-    msg.soc_lower = min(max(soc - 2.0 * soc_std, 0.0), 1.0)
-    msg.soc_upper = min(max(soc + 2.0 * soc_std, 0.0), 1.0)
-    msg.capacity_ah = capacity
-    msg.charge_ah = soc * capacity
-    msg.voltage_v = est.voltage_v
-    msg.discharge_current_a = est.current_a
-    msg.power_w = est.voltage_v * est.current_a
-    msg.voltage_pred_v = est.voltage_pred_v
-    msg.innovation_v = est.innovation_v
-    msg.innovation_std_v = est.innovation_std_v
+    (msg.soc, msg.soc_std, msg.soc_lower, msg.soc_upper, msg.charge_ah, msg.capacity_ah,
+     msg.voltage_v, msg.discharge_current_a, msg.power_w, msg.voltage_pred_v, msg.innovation_v,
+     msg.innovation_std_v) = soc_estimate_fields(est, capacity_ah)
     msg.state_names = list(state_names)
     msg.state = _doubles(est.state)
     msg.covariance = _doubles(est.covariance)
@@ -107,6 +105,16 @@ def soc_estimate_msg(est: SocEstimate, *, frame_id: str, capacity_ah: float, mod
     msg.status = est.status
     msg.status_message = est.status_message
     return msg
+
+
+def soc_estimate_fields(est: SocEstimate, capacity_ah: float) -> tuple[float, ...]:
+    """The float fields of `bhm_msgs/SocEstimate` from `soc` to `innovation_std_v`, in the
+    message's order (the estimator's C sample path fills its message from these too)."""
+    soc, soc_std, capacity = est.soc, est.soc_std, float(capacity_ah)
+    return (soc, soc_std, min(max(soc - 2.0 * soc_std, 0.0), 1.0),
+            min(max(soc + 2.0 * soc_std, 0.0), 1.0), soc * capacity, capacity, est.voltage_v,
+            est.current_a, est.voltage_v * est.current_a, est.voltage_pred_v, est.innovation_v,
+            est.innovation_std_v)
 
 
 def _doubles(values: Any) -> array.array[float]:
@@ -171,13 +179,22 @@ def output_battery_state(source: BatteryState, est: SocEstimate, *,
     msg.cell_temperature = source.cell_temperature
     msg.location = source.location
     msg.serial_number = source.serial_number
-    msg.percentage = float(est.soc)
-    msg.capacity = float(capacity_ah)
-    msg.charge = float(est.soc * capacity_ah)
-    if math.isnan(msg.design_capacity):
-        msg.design_capacity = float(capacity_ah)
-    msg.power_supply_health = power_supply_health(warning_level, source.power_supply_health)
+    (msg.percentage, msg.capacity, msg.charge, msg.design_capacity,
+     msg.power_supply_health) = battery_state_fields(
+        est, capacity_ah=capacity_ah, warning_level=warning_level,
+        source_health=source.power_supply_health, source_design_capacity=source.design_capacity)
     return msg
+
+
+def battery_state_fields(est: SocEstimate, *, capacity_ah: float, warning_level: int,
+                         source_health: int, source_design_capacity: float
+                         ) -> tuple[float, float, float, float, int]:
+    """What the output BatteryState changes of its source: `(percentage, capacity, charge,
+    design_capacity, power_supply_health)` (the design capacity is the source's unless NaN)."""
+    design = (float(capacity_ah) if math.isnan(source_design_capacity)
+              else float(source_design_capacity))
+    return (float(est.soc), float(capacity_ah), float(est.soc * capacity_ah), design,
+            power_supply_health(warning_level, source_health))
 
 
 def eod_prediction_msg(pred: EodPrediction, *, frame_id: str, v_eod_v: float, soc_floor: float,

@@ -3,12 +3,20 @@
 Subscribes `battery/state` (sensor_msgs/BatteryState) and `bhm/eod` (the prognoser's warning);
 publishes `bhm/soc` (bhm_msgs/SocEstimate), `bhm/battery_state` (the input with `percentage`,
 `charge`, `capacity` filled in and `power_supply_health` set from the warning level: the worse of
-this node's SOC level and the prognoser's RUL warning) and `/diagnostics`. All the work is `bhm_nodes.core.tracker.SocTracker`, as in the offline tools.
+this node's SOC level and the prognoser's RUL warning) and `/diagnostics`. All the work is
+`bhm_nodes.core.tracker.SocTracker`, as in the offline tools.
+
+The samples and their two outputs go through `sample_path`: `rcl` (the default) is the C
+extension `bhm_nodes.ros._sample_loop`, a thread on this node's rcl handle that takes each
+BatteryState and publishes the outputs in C and calls `on_sample` for the numbers; `rclpy` is an
+rclpy subscription and publishers (half a millisecond more CPU per sample). Both run the same
+`process` on every sample, and rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 """
 from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -19,13 +27,14 @@ from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES, LevelWithHysteresis
 from bhm_nodes.core.alerts import Thresholds
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
-from bhm_nodes.core.tracker import (STATUS_ERROR, STATUS_OK, STATUS_WARN, Skipped, SocTracker,
-                                    TrackerConfig)
+from bhm_nodes.core.tracker import (STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample, Skipped,
+                                    SocEstimate, SocTracker, TrackerConfig)
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SENSOR_QOS,
                                   SOC_WARNING_PARAMS, ConfigError, Param, Throttle,
                                   battery_from_param, check_executor, declare, run_node)
 
+SAMPLE_PATHS = ('rcl', 'rclpy')
 PARAMS = (
     Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
     Param('estimator', 'ekf', f'estimation method, one of {", ".join(ESTIMATOR_NAMES)}'),
@@ -38,6 +47,8 @@ PARAMS = (
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
     *SOC_WARNING_PARAMS,
     EXECUTOR_PARAM,
+    Param('sample_path', 'rcl', "how samples come in and estimates go out: rcl (a thread in C "
+          "on this node's rcl handle, for high rates) or rclpy (an rclpy subscription)"),
     Param('eod_timeout_s', 60.0, "the prognoser's last warning counts for this long without a "
           'new bhm/eod (s, wall time)', 0.1, 86400.0),
 )
@@ -53,6 +64,10 @@ class EstimatorNode(Node):
             msg = f"parameter 'estimator' must be one of {ESTIMATOR_NAMES}, got {p['estimator']!r}"
             raise ConfigError(msg)
         check_executor(p['executor'])
+        if p['sample_path'] not in SAMPLE_PATHS:
+            msg = (f"parameter 'sample_path' must be one of {SAMPLE_PATHS}, "
+                   f"got {p['sample_path']!r}")
+            raise ConfigError(msg)
         self.battery = battery_from_param(p['battery_file'])
         initial = None if p['initial_soc'] < 0 else p['initial_soc']
         self.tracker = SocTracker(self.battery, TrackerConfig(
@@ -65,11 +80,8 @@ class EstimatorNode(Node):
         self.battery_id = p['battery_id'] or self.get_namespace().strip('/') or 'battery'
         self.estimator_name = p['estimator']
         self.silence_timeout_s = p['silence_timeout_s']
-        self.soc_pub = self.create_publisher(SocEstimateMsg, 'bhm/soc', OUTPUT_QOS)
-        self.state_pub = self.create_publisher(BatteryState, 'bhm/battery_state', OUTPUT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', INTERNAL_QOS)
-        self.create_subscription(BatteryState, 'battery/state', self.on_battery_state,
-                                 SENSOR_QOS)
+        self.sample_loop: Any = None
         self.create_subscription(EodPredictionMsg, 'bhm/eod', self.on_eod, INTERNAL_QOS)
         self.eod_timeout_s = p['eod_timeout_s']
         self.eod_warning = (0, '', -math.inf)   # level, message, wall time received
@@ -86,41 +98,113 @@ class EstimatorNode(Node):
         # cheaper than building new ones hundreds of times a second.
         self.soc_out = SocEstimateMsg()
         self.state_out = BatteryState()
+        # Last: samples may arrive (on another thread, for rcl) as soon as this is made.
+        if p['sample_path'] == 'rcl':
+            self.sample_loop = self._start_sample_loop()
+        else:
+            self.soc_pub = self.create_publisher(SocEstimateMsg, 'bhm/soc', OUTPUT_QOS)
+            self.state_pub = self.create_publisher(BatteryState, 'bhm/battery_state',
+                                                   OUTPUT_QOS)
+            self.create_subscription(BatteryState, 'battery/state', self.on_battery_state,
+                                     SENSOR_QOS)
         self.get_logger().info(
             f'battery {self.battery.name!r} ({self.battery.series}S{self.battery.parallel}P, '
             f'{self.battery.capacity_ah:g} Ah, model {self.battery.model.name}), '
             f'estimator {self.estimator_name}, initial SOC '
             f'{"from voltage" if initial is None else initial}')
 
-    def on_battery_state(self, msg: BatteryState) -> None:
-        """One sample in, one estimate out (or a throttled warning for a bad sample)."""
+    def _start_sample_loop(self) -> Any:
+        """The C sample path on this node's rcl handle, started (see the module docstring)."""
         try:
-            result = self.tracker.update(conv.sample_from_battery_state(msg))
+            from bhm_nodes.ros._sample_loop import SampleLoop
+        except ImportError as err:
+            msg = (f"sample_path 'rcl' needs the C extension bhm_nodes.ros._sample_loop, which "
+                   f"cannot be loaded ({err}); reinstall with 'make setup', or set "
+                   f"sample_path:=rclpy")
+            raise ConfigError(msg) from err
+
+        def qos(profile: Any) -> tuple[int, int, int, int]:
+            return (int(profile.history), int(profile.depth), int(profile.reliability),
+                    int(profile.durability))
+        loop = SampleLoop(
+            self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc',
+            'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), self.battery_id,
+            self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
+        loop.start()
+        return loop
+
+    def destroy_node(self) -> None:
+        """Stop the C sample path (its entities live on this node's handle), then the node."""
+        if self.sample_loop is not None:
+            self.sample_loop.close()
+            self.sample_loop = None
+        super().destroy_node()
+
+    def process(self, sample: Sample) -> SocEstimate | None:
+        """Every sample of both sample paths: the estimate to publish, or None (a throttled
+        warning says why the sample was not used)."""
+        try:
+            result = self.tracker.update(sample)
             if isinstance(result, Skipped):
                 self.n_skipped += 1
                 self.last_skip = result.reason
                 if self.skip_throttle.ready():
                     self.get_logger().warn(f'skipped sample: {result.reason} '
                                            f'({self.n_skipped} skipped so far)')
-                return
+                return None
             self.n_used += 1
             if result.status != STATUS_OK and self.status_throttle.ready():
                 self.get_logger().warn(result.status_message)
             self.last = result
             self.last_wall = time.monotonic()
             self.soc_level.update(result.soc)
-            self.soc_pub.publish(conv.soc_estimate_msg(
-                result, frame_id=self.battery_id, capacity_ah=self.battery.capacity_ah,
-                model=self.tracker.model.name, estimator=self.estimator_name,
-                state_names=self.tracker.model.state_names, out=self.soc_out))
-            self.state_pub.publish(conv.output_battery_state(
-                msg, result, capacity_ah=self.battery.capacity_ah,
-                warning_level=self.warning_level(), out=self.state_out))
+            return result
         except Exception as err:  # a callback must never kill the spin loop
             self.n_skipped += 1
             self.last_skip = f'{type(err).__name__}: {err}'
             if self.error_throttle.ready():
                 self.get_logger().error(f'sample dropped after an error: {self.last_skip}')
+            return None
+
+    def on_battery_state(self, msg: BatteryState) -> None:
+        """sample_path rclpy: one sample in, its estimate and BatteryState out."""
+        result = self.process(conv.sample_from_battery_state(msg))
+        if result is None:
+            return
+        try:
+            out = conv.soc_estimate_msg(
+                result, frame_id=self.battery_id, capacity_ah=self.battery.capacity_ah,
+                model=self.tracker.model.name, estimator=self.estimator_name,
+                state_names=self.tracker.model.state_names, out=self.soc_out)
+            out.header.stamp = msg.header.stamp   # exactly the stamp answered, as in C
+            self.soc_pub.publish(out)
+            self.state_pub.publish(conv.output_battery_state(
+                msg, result, capacity_ah=self.battery.capacity_ah,
+                warning_level=self.warning_level(), out=self.state_out))
+        except Exception as err:  # a callback must never kill the spin loop
+            if self.error_throttle.ready():
+                self.get_logger().error(f'estimate not published: {type(err).__name__}: {err}')
+
+    def on_sample(self, sec: int, nanosec: int, voltage: float, current: float,
+                  temperature: float, health: int, design_capacity: float) -> Any:
+        """sample_path rcl: the numbers of one BatteryState in (ROS sign), what the C loop
+        publishes out (see `bhm_nodes.ros._sample_loop`), or None."""
+        result = self.process(conv.sample_from_numbers(sec, nanosec, voltage, current,
+                                                       temperature))
+        if result is None:
+            return None
+        try:
+            capacity = self.battery.capacity_ah
+            return (conv.soc_estimate_fields(result, capacity), result.state,
+                    result.covariance, result.status, result.status_message,
+                    conv.battery_state_fields(result, capacity_ah=capacity,
+                                              warning_level=self.warning_level(),
+                                              source_health=health,
+                                              source_design_capacity=design_capacity))
+        except Exception as err:  # a callback must never kill the sample thread
+            if self.error_throttle.ready():
+                self.get_logger().error(f'estimate not published: {type(err).__name__}: {err}')
+            return None
 
     def on_eod(self, msg: EodPredictionMsg) -> None:
         """Keep the prognoser's warning (it combines its RUL and SOC levels)."""

@@ -1,0 +1,427 @@
+/* bhm_nodes.ros._sample_loop: the estimator's per-sample path in C, on the rclpy node's rcl handle.
+ *
+ * rclpy spends about half a millisecond of CPU per message in its executor, its (de)serialization
+ * and the Python message objects, more than the 2.5 ms a 400 Hz battery allows four estimators on
+ * one core. `SampleLoop` owns the subscription to the sensor topic and the two publishers of every
+ * sample (bhm/soc, bhm/battery_state) through rcl, the C library rclpy wraps, on the node rclpy
+ * created (same name, namespace, remappings, context), and runs a thread that waits for samples,
+ * takes them as C structs, hands the numbers of each to a Python callable (the node's one
+ * per-sample code path, the same as the rclpy subscription's) and publishes what it returns.
+ * Everything else of the node (parameters, timers, bhm/eod, diagnostics) stays with rclpy.
+ *
+ *   loop = SampleLoop(node.handle.pointer, callback, input_topic, soc_topic, state_topic,
+ *                     input_qos, output_qos, frame_id, model, estimator, state_names)
+ *   loop.start(); ...; loop.close()      # close before the node is destroyed
+ *
+ * `*_qos` are (history, depth, reliability, durability) with rmw's enum values (rclpy's policy
+ * enums have the same values). `callback(sec, nanosec, voltage, current, temperature,
+ * power_supply_health, design_capacity)` gets the BatteryState's numbers as they are (ROS
+ * sign) and returns None (nothing to publish) or
+ *   (soc_fields, state, covariance, status, status_message, state_fields)
+ * with soc_fields the 12 floats of SocEstimate from `soc` to `innovation_std_v` in message
+ * order, state/covariance float64 buffers, and state_fields (percentage, capacity, charge,
+ * design_capacity, power_supply_health) of the output BatteryState (the input otherwise).
+ * An exception in the callback or a malformed return is printed and counted, never fatal.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <pthread.h>
+#include <string.h>
+
+#include <rcl/rcl.h>
+#include <rcl/error_handling.h>
+#include <rosidl_runtime_c/string_functions.h>
+#include <rosidl_runtime_c/primitives_sequence_functions.h>
+#include <sensor_msgs/msg/battery_state.h>
+#include <bhm_msgs/msg/soc_estimate.h>
+
+typedef struct {
+  PyObject_HEAD
+  rcl_node_t *node;
+  PyObject *callback;
+  rcl_subscription_t sub;
+  rcl_publisher_t soc_pub;
+  rcl_publisher_t state_pub;
+  rcl_guard_condition_t stop_guard;
+  rcl_wait_set_t wait_set;
+  int entities;         /* bit mask of the initialized entities, for a partial clean-up */
+  pthread_t thread;
+  int running;
+  volatile int stop;
+  sensor_msgs__msg__BatteryState in;
+  sensor_msgs__msg__BatteryState state_out;
+  bhm_msgs__msg__SocEstimate soc_out;
+  unsigned long long n_taken, n_published, n_errors;
+} SampleLoop;
+
+/* Clean-up calls whose failure leaves nothing to do but go on. */
+#define IGNORE(call) do { rcl_ret_t ignored_ = (call); (void)ignored_; } while (0)
+
+enum { E_SUB = 1, E_SOC = 2, E_STATE = 4, E_GUARD = 8, E_WAIT = 16, E_MSGS = 32 };
+
+static PyObject *rcl_error(const char *what) {
+  PyErr_Format(PyExc_RuntimeError, "%s failed: %s", what, rcl_get_error_string().str);
+  rcl_reset_error();
+  return NULL;
+}
+
+static int parse_qos(PyObject *tuple, rmw_qos_profile_t *qos) {
+  int history, depth, reliability, durability;
+  if (!PyArg_ParseTuple(tuple, "iiii", &history, &depth, &reliability, &durability)) return -1;
+  if (depth < 0) {
+    PyErr_SetString(PyExc_ValueError, "QoS depth must be >= 0");
+    return -1;
+  }
+  *qos = rmw_qos_profile_default;
+  qos->history = (enum rmw_qos_history_policy_e)history;
+  qos->depth = (size_t)depth;
+  qos->reliability = (enum rmw_qos_reliability_policy_e)reliability;
+  qos->durability = (enum rmw_qos_durability_policy_e)durability;
+  return 0;
+}
+
+static void release(SampleLoop *self) {
+  /* rcl entities first (they need the node), then the messages. */
+  if (self->entities & E_WAIT) IGNORE(rcl_wait_set_fini(&self->wait_set));
+  if (self->entities & E_GUARD) IGNORE(rcl_guard_condition_fini(&self->stop_guard));
+  if (self->entities & E_SUB) IGNORE(rcl_subscription_fini(&self->sub, self->node));
+  if (self->entities & E_SOC) IGNORE(rcl_publisher_fini(&self->soc_pub, self->node));
+  if (self->entities & E_STATE) IGNORE(rcl_publisher_fini(&self->state_pub, self->node));
+  if (self->entities & E_MSGS) {
+    sensor_msgs__msg__BatteryState__fini(&self->in);
+    sensor_msgs__msg__BatteryState__fini(&self->state_out);
+    bhm_msgs__msg__SocEstimate__fini(&self->soc_out);
+  }
+  rcl_reset_error();
+  self->entities = 0;
+}
+
+static int init_strings(SampleLoop *self, const char *frame_id, const char *model,
+                        const char *estimator, PyObject *names) {
+  bhm_msgs__msg__SocEstimate *out = &self->soc_out;
+  Py_ssize_t n = PySequence_Size(names);
+  if (n < 0) return -1;
+  if (!rosidl_runtime_c__String__assign(&out->header.frame_id, frame_id) ||
+      !rosidl_runtime_c__String__assign(&out->model, model) ||
+      !rosidl_runtime_c__String__assign(&out->estimator, estimator) ||
+      !rosidl_runtime_c__String__Sequence__init(&out->state_names, (size_t)n) ||
+      !rosidl_runtime_c__double__Sequence__init(&out->state, (size_t)n) ||
+      !rosidl_runtime_c__double__Sequence__init(&out->covariance, (size_t)(n * n))) {
+    PyErr_NoMemory();
+    return -1;
+  }
+  for (Py_ssize_t k = 0; k < n; ++k) {
+    PyObject *item = PySequence_GetItem(names, k);
+    const char *text = item ? PyUnicode_AsUTF8(item) : NULL;
+    int ok = text && rosidl_runtime_c__String__assign(&out->state_names.data[k], text);
+    Py_XDECREF(item);
+    if (!ok) {
+      if (!PyErr_Occurred()) PyErr_NoMemory();
+      return -1;
+    }
+  }
+  return 0;
+}
+
+static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
+  static char *kwlist[] = {"node_pointer", "callback", "input_topic", "soc_topic", "state_topic",
+                           "input_qos", "output_qos", "frame_id", "model", "estimator",
+                           "state_names", NULL};
+  unsigned long long pointer;
+  PyObject *callback, *input_qos, *output_qos, *names;
+  const char *input_topic, *soc_topic, *state_topic, *frame_id, *model, *estimator;
+  if (self->entities || self->running) {
+    PyErr_SetString(PyExc_RuntimeError, "SampleLoop is already initialized");
+    return -1;
+  }
+  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsssOOsssO", kwlist, &pointer, &callback,
+                                   &input_topic, &soc_topic, &state_topic, &input_qos,
+                                   &output_qos, &frame_id, &model, &estimator, &names))
+    return -1;
+  if (!PyCallable_Check(callback)) {
+    PyErr_SetString(PyExc_TypeError, "callback must be callable");
+    return -1;
+  }
+  rmw_qos_profile_t in_qos, out_qos;
+  if (parse_qos(input_qos, &in_qos) || parse_qos(output_qos, &out_qos)) return -1;
+  self->node = (rcl_node_t *)(uintptr_t)pointer;
+  if (!rcl_node_is_valid(self->node)) {
+    rcl_reset_error();
+    PyErr_SetString(PyExc_ValueError, "node_pointer is not a valid rcl node");
+    return -1;
+  }
+  Py_INCREF(callback);
+  Py_XSETREF(self->callback, callback);
+
+  sensor_msgs__msg__BatteryState__init(&self->in);
+  sensor_msgs__msg__BatteryState__init(&self->state_out);
+  bhm_msgs__msg__SocEstimate__init(&self->soc_out);
+  self->entities |= E_MSGS;
+  if (init_strings(self, frame_id, model, estimator, names)) goto fail;
+
+  rcl_subscription_options_t sub_options = rcl_subscription_get_default_options();
+  sub_options.qos = in_qos;
+  self->sub = rcl_get_zero_initialized_subscription();
+  if (rcl_subscription_init(&self->sub, self->node,
+                            ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, BatteryState),
+                            input_topic, &sub_options) != RCL_RET_OK) {
+    rcl_error("rcl_subscription_init");
+    goto fail;
+  }
+  self->entities |= E_SUB;
+  rcl_publisher_options_t pub_options = rcl_publisher_get_default_options();
+  pub_options.qos = out_qos;
+  self->soc_pub = rcl_get_zero_initialized_publisher();
+  if (rcl_publisher_init(&self->soc_pub, self->node,
+                         ROSIDL_GET_MSG_TYPE_SUPPORT(bhm_msgs, msg, SocEstimate), soc_topic,
+                         &pub_options) != RCL_RET_OK) {
+    rcl_error("rcl_publisher_init (SocEstimate)");
+    goto fail;
+  }
+  self->entities |= E_SOC;
+  self->state_pub = rcl_get_zero_initialized_publisher();
+  if (rcl_publisher_init(&self->state_pub, self->node,
+                         ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, BatteryState),
+                         state_topic, &pub_options) != RCL_RET_OK) {
+    rcl_error("rcl_publisher_init (BatteryState)");
+    goto fail;
+  }
+  self->entities |= E_STATE;
+  self->stop_guard = rcl_get_zero_initialized_guard_condition();
+  if (rcl_guard_condition_init(&self->stop_guard, self->node->context,
+                               rcl_guard_condition_get_default_options()) != RCL_RET_OK) {
+    rcl_error("rcl_guard_condition_init");
+    goto fail;
+  }
+  self->entities |= E_GUARD;
+  self->wait_set = rcl_get_zero_initialized_wait_set();
+  if (rcl_wait_set_init(&self->wait_set, 1, 1, 0, 0, 0, 0, self->node->context,
+                        rcl_get_default_allocator()) != RCL_RET_OK) {
+    rcl_error("rcl_wait_set_init");
+    goto fail;
+  }
+  self->entities |= E_WAIT;
+  return 0;
+fail:
+  release(self);
+  return -1;
+}
+
+/* Fill the outputs from the callback's answer; 1 = publish, 0 = nothing to publish, -1 = error
+ * (a Python exception is set). Called with the GIL held. */
+static int fill_outputs(SampleLoop *self, PyObject *answer) {
+  if (answer == Py_None) return 0;
+  PyObject *soc_fields, *state, *covariance, *state_fields;
+  int status;
+  const char *status_message;
+  if (!PyArg_ParseTuple(answer, "OOOisO", &soc_fields, &state, &covariance, &status,
+                        &status_message, &state_fields))
+    return -1;
+  bhm_msgs__msg__SocEstimate *out = &self->soc_out;
+  double *fields[] = {&out->soc, &out->soc_std, &out->soc_lower, &out->soc_upper,
+                      &out->charge_ah, &out->capacity_ah, &out->voltage_v,
+                      &out->discharge_current_a, &out->power_w, &out->voltage_pred_v,
+                      &out->innovation_v, &out->innovation_std_v};
+  const Py_ssize_t n_fields = (Py_ssize_t)(sizeof fields / sizeof fields[0]);
+  if (!PyTuple_Check(soc_fields) || PyTuple_GET_SIZE(soc_fields) != n_fields) {
+    PyErr_Format(PyExc_ValueError, "soc_fields must be a tuple of %zd floats", n_fields);
+    return -1;
+  }
+  for (Py_ssize_t k = 0; k < n_fields; ++k) {
+    double v = PyFloat_AsDouble(PyTuple_GET_ITEM(soc_fields, k));
+    if (v == -1.0 && PyErr_Occurred()) return -1;
+    *fields[k] = v;
+  }
+  PyObject *arrays[] = {state, covariance};
+  rosidl_runtime_c__double__Sequence *targets[] = {&out->state, &out->covariance};
+  for (int k = 0; k < 2; ++k) {
+    Py_buffer view;
+    if (PyObject_GetBuffer(arrays[k], &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    int ok = view.itemsize == sizeof(double) && view.format && strcmp(view.format, "d") == 0;
+    if (ok) {
+      size_t n = (size_t)(view.len / (Py_ssize_t)sizeof(double));
+      if (n != targets[k]->size) {
+        rosidl_runtime_c__double__Sequence__fini(targets[k]);
+        ok = rosidl_runtime_c__double__Sequence__init(targets[k], n);
+      }
+      if (ok && n) memcpy(targets[k]->data, view.buf, n * sizeof(double));
+      if (!ok) PyErr_NoMemory();
+    } else {
+      PyErr_SetString(PyExc_TypeError, "state and covariance must be float64 buffers");
+    }
+    PyBuffer_Release(&view);
+    if (!ok) return -1;
+  }
+  if (status < 0 || status > 255) {
+    PyErr_Format(PyExc_ValueError, "status %d out of range", status);
+    return -1;
+  }
+  out->status = (uint8_t)status;
+  if (!rosidl_runtime_c__String__assign(&out->status_message, status_message)) {
+    PyErr_NoMemory();
+    return -1;
+  }
+  double percentage, capacity, charge, design_capacity;
+  int health;
+  if (!PyArg_ParseTuple(state_fields, "ddddi", &percentage, &capacity, &charge,
+                        &design_capacity, &health))
+    return -1;
+  sensor_msgs__msg__BatteryState *st = &self->state_out;
+  if (!sensor_msgs__msg__BatteryState__copy(&self->in, st)) {
+    PyErr_NoMemory();
+    return -1;
+  }
+  st->percentage = (float)percentage;
+  st->capacity = (float)capacity;
+  st->charge = (float)charge;
+  st->design_capacity = (float)design_capacity;
+  st->power_supply_health = (uint8_t)health;
+  out->header.stamp = self->in.header.stamp;
+  return 1;
+}
+
+/* Called with the thread's Python thread state current and the GIL released. */
+static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
+  const sensor_msgs__msg__BatteryState *in = &self->in;
+  PyEval_RestoreThread(thread_state);
+  PyObject *answer = PyObject_CallFunction(
+      self->callback, "iIdddid", (int)in->header.stamp.sec, (unsigned int)in->header.stamp.nanosec,
+      (double)in->voltage, (double)in->current, (double)in->temperature,
+      (int)in->power_supply_health, (double)in->design_capacity);
+  int publish = answer ? fill_outputs(self, answer) : -1;
+  Py_XDECREF(answer);
+  if (publish < 0) {
+    self->n_errors++;
+    PyErr_Print();
+  }
+  (void)PyEval_SaveThread();
+  if (publish <= 0) return;
+  if (rcl_publish(&self->soc_pub, &self->soc_out, NULL) != RCL_RET_OK ||
+      rcl_publish(&self->state_pub, &self->state_out, NULL) != RCL_RET_OK) {
+    self->n_errors++;
+    rcl_reset_error();
+    return;
+  }
+  self->n_published++;
+}
+
+static void *run(void *arg) {
+  SampleLoop *self = (SampleLoop *)arg;
+  /* One Python thread state for the thread's life (not one per sample, as PyGILState_Ensure
+   * and Release around each call would make), the GIL held only inside the callback. */
+  PyGILState_STATE gil = PyGILState_Ensure();
+  PyThreadState *thread_state = PyEval_SaveThread();
+  while (!self->stop && rcl_context_is_valid(self->node->context)) {
+    if (rcl_wait_set_clear(&self->wait_set) != RCL_RET_OK ||
+        rcl_wait_set_add_subscription(&self->wait_set, &self->sub, NULL) != RCL_RET_OK ||
+        rcl_wait_set_add_guard_condition(&self->wait_set, &self->stop_guard, NULL) != RCL_RET_OK) {
+      rcl_reset_error();
+      break;
+    }
+    rcl_ret_t ret = rcl_wait(&self->wait_set, RCL_MS_TO_NS(200));
+    if (ret == RCL_RET_TIMEOUT) continue;
+    if (ret != RCL_RET_OK) {   /* e.g. the context shut down under the wait */
+      rcl_reset_error();
+      if (!rcl_context_is_valid(self->node->context)) break;
+      continue;
+    }
+    while (!self->stop) {
+      rmw_message_info_t info;
+      ret = rcl_take(&self->sub, &self->in, &info, NULL);
+      if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
+      if (ret != RCL_RET_OK) {
+        self->n_errors++;
+        rcl_reset_error();
+        break;
+      }
+      self->n_taken++;
+      handle_sample(self, thread_state);
+    }
+  }
+  PyEval_RestoreThread(thread_state);
+  PyGILState_Release(gil);
+  return NULL;
+}
+
+static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
+  if (!(self->entities & E_WAIT)) {
+    PyErr_SetString(PyExc_RuntimeError, "SampleLoop is closed");
+    return NULL;
+  }
+  if (self->running) Py_RETURN_NONE;
+  self->stop = 0;
+  if (pthread_create(&self->thread, NULL, run, self) != 0) {
+    PyErr_SetString(PyExc_RuntimeError, "cannot start the sample thread");
+    return NULL;
+  }
+  self->running = 1;
+  Py_RETURN_NONE;
+}
+
+static void stop_thread(SampleLoop *self) {
+  if (!self->running) return;
+  self->stop = 1;
+  if (self->entities & E_GUARD) {
+    IGNORE(rcl_trigger_guard_condition(&self->stop_guard));
+    rcl_reset_error();
+  }
+  /* The thread may be waiting for the GIL in the callback: release it while joining. */
+  Py_BEGIN_ALLOW_THREADS
+  pthread_join(self->thread, NULL);
+  Py_END_ALLOW_THREADS
+  self->running = 0;
+}
+
+static PyObject *SampleLoop_close(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
+  stop_thread(self);
+  release(self);
+  Py_RETURN_NONE;
+}
+
+static PyObject *SampleLoop_counts(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
+  return Py_BuildValue("{s:K,s:K,s:K}", "taken", self->n_taken, "published", self->n_published,
+                       "errors", self->n_errors);
+}
+
+static void SampleLoop_dealloc(SampleLoop *self) {
+  stop_thread(self);
+  release(self);
+  Py_XDECREF(self->callback);
+  Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyMethodDef SampleLoop_methods[] = {
+    {"start", (PyCFunction)SampleLoop_start, METH_NOARGS, "Start the sample thread."},
+    {"close", (PyCFunction)SampleLoop_close, METH_NOARGS,
+     "Stop the thread and destroy the subscription and publishers (before the node)."},
+    {"counts", (PyCFunction)SampleLoop_counts, METH_NOARGS,
+     "Samples taken, samples published, errors so far."},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject SampleLoopType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "bhm_nodes.ros._sample_loop.SampleLoop",
+    .tp_doc = PyDoc_STR("The estimator's sample subscription and outputs in C (see the module)."),
+    .tp_basicsize = sizeof(SampleLoop),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)SampleLoop_init,
+    .tp_dealloc = (destructor)SampleLoop_dealloc,
+    .tp_methods = SampleLoop_methods,
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_sample_loop",
+                                    "The estimator's per-sample path through rcl.", -1, NULL};
+
+PyMODINIT_FUNC PyInit__sample_loop(void) {
+  if (PyType_Ready(&SampleLoopType) < 0) return NULL;
+  PyObject *m = PyModule_Create(&module);
+  if (!m) return NULL;
+  Py_INCREF(&SampleLoopType);
+  if (PyModule_AddObject(m, "SampleLoop", (PyObject *)&SampleLoopType) < 0) {
+    Py_DECREF(&SampleLoopType);
+    Py_DECREF(m);
+    return NULL;
+  }
+  return m;
+}
