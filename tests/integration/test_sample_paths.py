@@ -1,0 +1,94 @@
+"""The estimator's two sample paths (`sample_path` rcl, the C loop, and rclpy) publish the same.
+
+Two estimator processes, one per path, get the same BatteryState samples (a slice of the
+shipped flight with a NaN, a stamp going backwards and a wrong-unit voltage among them, from a
+reliable publisher that keeps them all) and must answer every good sample with the same
+SocEstimate and the same output BatteryState, field for field: both run one `process` per
+sample, only the message handling differs.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from bhm_msgs.msg import SocEstimate
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import BatteryState
+
+from bhm_nodes.core.tracker import Sample
+from bhm_nodes.io import read_recording
+from bhm_nodes.paths import sample_bag
+from bhm_nodes.ros import conversions as conv
+
+from .conftest import Graph, Probe
+
+PATHS = ('rcl', 'rclpy')
+N_GOOD = 300
+BAD_AT = (41, 82, 123)   # where samples() puts the bad ones
+
+
+def samples() -> list[Sample]:
+    """N_GOOD samples of the sample flight with three bad ones put in."""
+    rec = read_recording(sample_bag())
+    good = [Sample(float(t), float(v), float(i))
+            for t, v, i in zip(rec.time_s[:N_GOOD], rec.voltage_v[:N_GOOD], rec.current_a[:N_GOOD])]
+    bad = [Sample(good[40].t_s + 1e-3, math.nan, good[40].current_a),       # NaN voltage
+           Sample(good[80].t_s - 5.0, good[80].voltage_v, good[80].current_a),  # backwards
+           Sample(good[120].t_s + 1e-3, good[120].voltage_v * 1000.0, good[120].current_a)]  # mV
+    out = list(good)
+    for k, s in zip((121, 81, 41), reversed(bad)):   # after good[40], [80], [120]
+        out.insert(k, s)
+    assert [out.index(s) for s in bad] == list(BAD_AT)
+    return out
+
+
+def differing_fields(a: Any, b: Any) -> list[str]:
+    """The fields of two messages of one type that differ (NaN equal to NaN)."""
+    def same(x: Any, y: Any) -> bool:
+        if isinstance(x, float) and isinstance(y, float):
+            return x == y or (math.isnan(x) and math.isnan(y))
+        return x == y
+    return [f for f in a.get_fields_and_field_types() if not same(getattr(a, f), getattr(b, f))]
+
+
+def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe) -> None:
+    for path in PATHS:
+        probe.subscribe(f'/{path}/bhm/soc', SocEstimate)
+        probe.subscribe(f'/{path}/bhm/battery_state', BatteryState)
+        graph.start(f'estimator_{path}', 'estimator', {'sample_path': path, 'estimator': 'ekf'},
+                    namespace=f'/{path}')
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pubs = [probe.node.create_publisher(BatteryState, f'/{path}/battery/state', qos)
+            for path in PATHS]
+    probe.wait_for_publishers({f'/{p}/bhm/{t}': 1 for p in PATHS for t in ('soc', 'battery_state')})
+    assert probe.wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 20.0)
+    sent = samples()
+    for sample in sent:
+        msg = conv.battery_state_from_sample(sample, frame_id='pack')
+        msg.serial_number = 'SN-1'
+        msg.cell_voltage = [sample.voltage_v / 6.0] * 6 if math.isfinite(sample.voltage_v) else []
+        for pub in pubs:
+            pub.publish(msg)
+    assert probe.wait_for(lambda: all(len(probe.get(f'/{p}/bhm/soc')) >= N_GOOD
+                                      and len(probe.get(f'/{p}/bhm/battery_state')) >= N_GOOD
+                                      for p in PATHS), 60.0), \
+        {p: len(probe.get(f'/{p}/bhm/soc')) for p in PATHS}
+    soc = {p: probe.get(f'/{p}/bhm/soc') for p in PATHS}
+    state = {p: probe.get(f'/{p}/bhm/battery_state') for p in PATHS}
+    assert [len(soc[p]) for p in PATHS] == [N_GOOD, N_GOOD]   # the three bad ones skipped
+    for a, b in zip(soc['rcl'], soc['rclpy']):
+        assert differing_fields(a, b) == ['header']   # the frame_id is the battery id
+        assert a.header.stamp == b.header.stamp
+        assert (a.header.frame_id, b.header.frame_id) == ('rcl', 'rclpy')
+    good = [s for k, s in enumerate(sent) if k not in BAD_AT]
+    assert len(good) == N_GOOD
+    for a, b, s in zip(state['rcl'], state['rclpy'], good):
+        assert differing_fields(a, b) == []   # the source's own fields too (cells, serial)
+        assert a.header.stamp == conv.s_to_time(s.t_s)
+        assert a.serial_number == 'SN-1' and len(a.cell_voltage) == 6
+        assert a.header.frame_id == 'pack'
+        assert 0.0 <= a.percentage <= 1.0 and a.power_supply_health == \
+            BatteryState.POWER_SUPPLY_HEALTH_GOOD
+    # The estimates answer the samples' stamps exactly.
+    assert [m.header.stamp for m in soc['rcl']] == [conv.s_to_time(s.t_s) for s in good]
