@@ -13,7 +13,8 @@ ROS_ENV := AMENT_PREFIX_PATH=$(abspath $(VENV)) CMAKE_PREFIX_PATH=$(abspath $(VE
 MSG_FILES := $(wildcard msg_schemas/bhm_msgs/msg/*.msg) msg_schemas/bhm_msgs/CMakeLists.txt \
              msg_schemas/bhm_msgs/package.xml
 PKG_FILES := setup.py setup.cfg package.xml resource/bhm_nodes \
-             $(shell find bhm_nodes config bags -type f -not -name '*.pyc' 2>/dev/null)
+             $(shell find bhm_nodes config bags -type f -not -name '*.pyc' -not -name '*.so' \
+                 2>/dev/null)
 
 .PHONY: setup demo test test-fast bench bench-rcl-floor bags lock clean
 
@@ -36,8 +37,12 @@ $(VENV)/.stamp-msgs: $(MSG_FILES) $(VENV)/.stamp-deps
 	    || { tail -50 $(MSG_BUILD)/make.log; exit 1; }
 	touch $@
 
+# The C extension (bhm_nodes/ros/_sample_loop.c) is built twice: into the venv by pip, and in
+# place for the tests and tools that run the checkout's sources (pytest puts them first).
 $(VENV)/.stamp-pkg: $(PKG_FILES) $(VENV)/.stamp-msgs
 	$(PIP) install --quiet --no-deps --no-build-isolation .
+	$(ROS_ENV) $(PY) setup.py --quiet build_ext --inplace --build-temp build/ext >build/ext.log \
+	    || { cat build/ext.log; exit 1; }
 	rm -rf build/lib build/bdist* bhm_nodes.egg-info
 	touch $@
 

@@ -1,0 +1,151 @@
+"""The C sample loop (`bhm_nodes.ros._sample_loop`) in this process, on an rclpy node.
+
+A callback that raises, returns something malformed or None must cost that sample only: the
+loop counts it, publishes nothing for it and goes on with the next.
+"""
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import pytest
+import rclpy
+from bhm_msgs.msg import SocEstimate
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import BatteryState
+
+from bhm_nodes.ros.common import OUTPUT_QOS, SENSOR_QOS
+
+_sample_loop = pytest.importorskip('bhm_nodes.ros._sample_loop',
+                                   reason="the C extension is built by 'make setup'")
+
+
+def qos(profile: QoSProfile) -> tuple[int, int, int, int]:
+    return (int(profile.history), int(profile.depth), int(profile.reliability),
+            int(profile.durability))
+
+
+@pytest.fixture
+def node(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Node]:
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(100 + os.getpid() % 50))
+    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    context = Context()
+    rclpy.init(context=context)
+    n = Node('loop_test', namespace='/t1', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(n)
+
+    def spin() -> None:
+        while context.ok():
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except Exception:  # shutting down
+                return
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    yield n
+    executor.shutdown(timeout_sec=1.0)
+    n.destroy_node()
+    rclpy.try_shutdown(context=context)
+    thread.join(timeout=2.0)
+
+
+def wait_for(condition: Any, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.02)
+    return condition()
+
+
+def answer(voltage: float) -> tuple[Any, ...]:
+    soc = voltage / 100.0
+    return ((soc, 0.01, soc - 0.02, soc + 0.02, 2.0 * soc, 2.0, voltage, 10.0, 10.0 * voltage,
+             voltage - 0.1, 0.1, 0.05), np.array([soc, 0.5]), np.eye(2).ravel() * 1e-4, 1,
+            f'sample at {voltage} V', (soc, 2.0, 2.0 * soc, 3.0, 2))
+
+
+def test_a_bad_callback_costs_its_sample_only(node: Node) -> None:
+    seen: list[tuple[Any, ...]] = []
+
+    def callback(*numbers: Any) -> Any:
+        seen.append(numbers)
+        voltage = numbers[2]
+        if voltage == 21.0:
+            raise RuntimeError('a bug in the filter')
+        if voltage == 22.0:
+            return ('not', 'the', 'right', 'shape')
+        if voltage == 23.0:
+            return None
+        if voltage == 24.0:
+            good = answer(voltage)
+            return (good[0], np.zeros(2, dtype=np.float32), *good[2:])  # not float64
+        return answer(voltage)
+
+    loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
+                                   'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
+                                   'thevenin', 'ekf', ['soc', 'up_v'])
+    got: dict[str, list[Any]] = {'soc': [], 'state': []}
+    keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+    node.create_subscription(SocEstimate, '/t1/bhm/soc', got['soc'].append, keep)
+    node.create_subscription(BatteryState, '/t1/bhm/battery_state', got['state'].append, keep)
+    pub = node.create_publisher(BatteryState, '/t1/battery/state', keep)
+    loop.start()
+    try:
+        assert wait_for(lambda: pub.get_subscription_count() >= 1
+                        and node.count_publishers('/t1/bhm/soc') >= 1)
+        time.sleep(0.3)
+        for k, voltage in enumerate((20.0, 21.0, 22.0, 23.0, 24.0, 25.0)):
+            msg = BatteryState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + k, 250_000_000
+            msg.header.frame_id = 'pack'
+            msg.voltage, msg.current, msg.temperature = voltage, -10.0, math.nan
+            msg.design_capacity = math.nan
+            msg.serial_number = f'sn{k}'
+            pub.publish(msg)
+        assert wait_for(lambda: len(got['soc']) >= 2 and len(got['state']) >= 2)
+        assert wait_for(lambda: loop.counts()['taken'] == 6)
+        time.sleep(0.3)
+    finally:
+        loop.close()
+    assert loop.counts() == {'taken': 6, 'published': 2, 'errors': 3}
+    assert [n[:3] for n in seen] == [(1000 + k, 250_000_000, float(v)) for k, v in
+                                     enumerate((20.0, 21.0, 22.0, 23.0, 24.0, 25.0))]
+    assert seen[0][3] == -10.0 and math.isnan(seen[0][4]) and math.isnan(seen[0][6])
+    first, last = got['soc']
+    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (1000, 250_000_000)
+    assert last.header.stamp.sec == 1005 and last.header.frame_id == 'b7'
+    assert last.soc == 0.25 and last.power_w == 250.0 and list(last.state) == [0.25, 0.5]
+    assert list(last.covariance) == [1e-4, 0.0, 0.0, 1e-4]
+    assert (last.model, last.estimator, list(last.state_names)) == ('thevenin', 'ekf',
+                                                                    ['soc', 'up_v'])
+    assert (last.status, last.status_message) == (1, 'sample at 25.0 V')
+    state = got['state'][1]
+    assert (state.header.frame_id, state.serial_number, state.voltage) == ('pack', 'sn5', 25.0)
+    assert (state.percentage, state.capacity, state.charge, state.design_capacity,
+            state.power_supply_health) == (0.25, 2.0, 0.5, 3.0, 2)
+    loop.close()   # a second close does nothing
+    with pytest.raises(RuntimeError, match='closed'):
+        loop.start()
+
+
+def test_bad_arguments_are_refused(node: Node) -> None:
+    args = [node.handle.pointer, print, 'battery/state', 'bhm/soc', 'bhm/battery_state',
+            qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b1', 'thevenin', 'ekf', ['soc']]
+    with pytest.raises(TypeError, match='callable'):
+        _sample_loop.SampleLoop(*args[:1], 'not callable', *args[2:])
+    with pytest.raises(ValueError, match='depth'):
+        _sample_loop.SampleLoop(*args[:5], (1, -1, 2, 2), *args[6:])
+    with pytest.raises(RuntimeError, match='topic|rcl_subscription_init'):
+        _sample_loop.SampleLoop(*args[:2], 'bad topic name!', *args[3:])
