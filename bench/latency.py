@@ -170,16 +170,26 @@ def run_callback(args: argparse.Namespace) -> int:
         msg.voltage, msg.current, msg.temperature = float(voltage[j]), float(current[j]), 25.0
         msgs.append(msg)
     rclpy.init(args=['latency', '--ros-args', '-r', '__ns:=/b1', '-p',
-                     f'estimator:={args.estimator}', '-p', 'initial_soc:=0.9'])
+                     f'estimator:={args.estimator}', '-p', 'initial_soc:=0.9', '-p',
+                     f'sample_path:={args.sample_path}'])
     node = EstimatorNode()
+    # rcl: the Python part of the C loop's sample (on_sample, no messages); rclpy: the whole
+    # rclpy callback (messages in and out, publish included).
+    numbers = [(m.header.stamp.sec, m.header.stamp.nanosec, m.voltage, m.current,
+                m.temperature, 0, math.nan) for m in msgs]
     try:
         best = math.inf
         for _ in range(3):
             node.tracker = type(node.tracker)(node.battery, node.tracker.config)
             start = time.process_time()
-            for msg in msgs:
-                node.on_battery_state(msg)
+            if args.sample_path == 'rcl':
+                for values in numbers:
+                    node.on_sample(*values)
+            else:
+                for msg in msgs:
+                    node.on_battery_state(msg)
             best = min(best, (time.process_time() - start) / n_samples)
+        print(f'sample_path: {args.sample_path}')
         print(f'callback_us_per_sample: {best * 1e6:.1f}')
         print(f'callback_cpu_pct_at_rate: {best * args.rate_hz * 100:.1f}')
     finally:
@@ -308,7 +318,7 @@ def run_bench(args: argparse.Namespace) -> int:
     params = tmp / 'estimator.yaml'
     params.write_text(json.dumps({'/**': {'ros__parameters': {
         'estimator': args.estimator, 'initial_soc': 0.9,
-        'executor': args.executor}}}))   # JSON is YAML
+        'executor': args.executor, 'sample_path': args.sample_path}}}))   # JSON is YAML
     procs: list[subprocess.Popen[Any]] = []
     receiver: Receiver | None = None
     ok = False
@@ -367,6 +377,8 @@ def run_bench(args: argparse.Namespace) -> int:
         print(f'batteries: {args.batteries}')
         print(f'rate_hz: {args.rate_hz:g}')
         print(f'estimator: {args.estimator}')
+        print(f'sample_path: {args.sample_path}')
+        print(f'executor: {args.executor}')
         print(f'seconds: {args.seconds:g}')
         print(f'load_average_at_start: {" ".join(load_avg)}')
         print(f'samples: {samples}')
@@ -415,6 +427,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--estimator', default='ekf')
     parser.add_argument('--executor', default='single_threaded',
                         help="the estimator's executor parameter (single_threaded or events)")
+    parser.add_argument('--sample-path', default='rcl',
+                        help="the estimator's sample_path parameter (rcl or rclpy)")
     parser.add_argument('--profile', metavar='DIR', default='',
                         help='run the estimators under cProfile, writing DIR/bN.prof')
     parser.add_argument('--node-command', default='',
