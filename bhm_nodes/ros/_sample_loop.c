@@ -27,6 +27,7 @@
 #include <Python.h>
 #include <pthread.h>
 #include <string.h>
+#include <time.h>
 
 #include <rcl/rcl.h>
 #include <rcl/error_handling.h>
@@ -48,6 +49,12 @@ typedef struct {
   pthread_t thread;
   int running;
   volatile int stop;
+  /* Woken by the rmw's new-message callback where it has one (Fast DDS does): cheaper than an
+   * rcl wait set, which attaches and detaches its conditions on every wait. */
+  int notified;
+  pthread_mutex_t mutex;
+  pthread_cond_t cond;
+  int pending;
   sensor_msgs__msg__BatteryState in;
   sensor_msgs__msg__BatteryState state_out;
   bhm_msgs__msg__SocEstimate soc_out;
@@ -82,6 +89,10 @@ static int parse_qos(PyObject *tuple, rmw_qos_profile_t *qos) {
 
 static void release(SampleLoop *self) {
   /* rcl entities first (they need the node), then the messages. */
+  if (self->notified) {
+    IGNORE(rcl_subscription_set_on_new_message_callback(&self->sub, NULL, NULL));
+    self->notified = 0;
+  }
   if (self->entities & E_WAIT) IGNORE(rcl_wait_set_fini(&self->wait_set));
   if (self->entities & E_GUARD) IGNORE(rcl_guard_condition_fini(&self->stop_guard));
   if (self->entities & E_SUB) IGNORE(rcl_subscription_fini(&self->sub, self->node));
@@ -121,6 +132,16 @@ static int init_strings(SampleLoop *self, const char *frame_id, const char *mode
     }
   }
   return 0;
+}
+
+/* The rmw's callback, on a middleware thread: only note that samples wait and wake the loop. */
+static void on_new_message(const void *user_data, size_t number_of_events) {
+  SampleLoop *self = (SampleLoop *)user_data;
+  (void)number_of_events;
+  pthread_mutex_lock(&self->mutex);
+  self->pending = 1;
+  pthread_cond_signal(&self->cond);
+  pthread_mutex_unlock(&self->mutex);
 }
 
 static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
@@ -201,6 +222,12 @@ static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
     goto fail;
   }
   self->entities |= E_WAIT;
+  if (rcl_subscription_set_on_new_message_callback(&self->sub, on_new_message, self) ==
+      RCL_RET_OK) {
+    self->notified = 1;
+  } else {
+    rcl_reset_error();   /* RCL_RET_UNSUPPORTED: the wait set it is */
+  }
   return 0;
 fail:
   release(self);
@@ -305,6 +332,37 @@ static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
   self->n_published++;
 }
 
+/* Wait up to 200 ms for samples: 1 = there may be some, 0 = none yet, -1 = stop. */
+static int wait_for_samples(SampleLoop *self) {
+  if (self->notified) {
+    struct timespec until;
+    clock_gettime(CLOCK_REALTIME, &until);
+    until.tv_nsec += 200000000L;
+    if (until.tv_nsec >= 1000000000L) {
+      until.tv_sec += 1;
+      until.tv_nsec -= 1000000000L;
+    }
+    pthread_mutex_lock(&self->mutex);
+    int timed_out = 0;
+    while (!self->pending && !self->stop && !timed_out)
+      timed_out = pthread_cond_timedwait(&self->cond, &self->mutex, &until) != 0;
+    int ready = self->pending;
+    self->pending = 0;
+    pthread_mutex_unlock(&self->mutex);
+    return self->stop ? -1 : ready;
+  }
+  if (rcl_wait_set_clear(&self->wait_set) != RCL_RET_OK ||
+      rcl_wait_set_add_subscription(&self->wait_set, &self->sub, NULL) != RCL_RET_OK ||
+      rcl_wait_set_add_guard_condition(&self->wait_set, &self->stop_guard, NULL) != RCL_RET_OK) {
+    rcl_reset_error();
+    return -1;
+  }
+  rcl_ret_t ret = rcl_wait(&self->wait_set, RCL_MS_TO_NS(200));
+  if (ret == RCL_RET_OK) return 1;
+  if (ret != RCL_RET_TIMEOUT) rcl_reset_error();   /* e.g. the context shut down under it */
+  return 0;
+}
+
 static void *run(void *arg) {
   SampleLoop *self = (SampleLoop *)arg;
   /* One Python thread state for the thread's life (not one per sample, as PyGILState_Ensure
@@ -312,19 +370,10 @@ static void *run(void *arg) {
   PyGILState_STATE gil = PyGILState_Ensure();
   PyThreadState *thread_state = PyEval_SaveThread();
   while (!self->stop && rcl_context_is_valid(self->node->context)) {
-    if (rcl_wait_set_clear(&self->wait_set) != RCL_RET_OK ||
-        rcl_wait_set_add_subscription(&self->wait_set, &self->sub, NULL) != RCL_RET_OK ||
-        rcl_wait_set_add_guard_condition(&self->wait_set, &self->stop_guard, NULL) != RCL_RET_OK) {
-      rcl_reset_error();
-      break;
-    }
-    rcl_ret_t ret = rcl_wait(&self->wait_set, RCL_MS_TO_NS(200));
-    if (ret == RCL_RET_TIMEOUT) continue;
-    if (ret != RCL_RET_OK) {   /* e.g. the context shut down under the wait */
-      rcl_reset_error();
-      if (!rcl_context_is_valid(self->node->context)) break;
-      continue;
-    }
+    int ready = wait_for_samples(self);
+    if (ready < 0) break;
+    if (!ready) continue;
+    rcl_ret_t ret;
     while (!self->stop) {
       rmw_message_info_t info;
       ret = rcl_take(&self->sub, &self->in, &info, NULL);
@@ -360,7 +409,10 @@ static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)
 
 static void stop_thread(SampleLoop *self) {
   if (!self->running) return;
+  pthread_mutex_lock(&self->mutex);
   self->stop = 1;
+  pthread_cond_signal(&self->cond);
+  pthread_mutex_unlock(&self->mutex);
   if (self->entities & E_GUARD) {
     IGNORE(rcl_trigger_guard_condition(&self->stop_guard));
     rcl_reset_error();
@@ -383,9 +435,20 @@ static PyObject *SampleLoop_counts(SampleLoop *self, PyObject *Py_UNUSED(ignored
                        "errors", self->n_errors);
 }
 
+static PyObject *SampleLoop_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
+  SampleLoop *self = (SampleLoop *)PyType_GenericNew(type, args, kwds);
+  if (self) {
+    pthread_mutex_init(&self->mutex, NULL);
+    pthread_cond_init(&self->cond, NULL);
+  }
+  return (PyObject *)self;
+}
+
 static void SampleLoop_dealloc(SampleLoop *self) {
   stop_thread(self);
   release(self);
+  pthread_cond_destroy(&self->cond);
+  pthread_mutex_destroy(&self->mutex);
   Py_XDECREF(self->callback);
   Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -404,7 +467,7 @@ static PyTypeObject SampleLoopType = {
     .tp_doc = PyDoc_STR("The estimator's sample subscription and outputs in C (see the module)."),
     .tp_basicsize = sizeof(SampleLoop),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_new = PyType_GenericNew,
+    .tp_new = SampleLoop_new,
     .tp_init = (initproc)SampleLoop_init,
     .tp_dealloc = (destructor)SampleLoop_dealloc,
     .tp_methods = SampleLoop_methods,
