@@ -58,6 +58,7 @@ test-fast: setup
 # Speed figures as `name: value` lines (ratios against baselines run in the same process).
 bench: setup
 	$(PY) bench/bench.py
+	bash bench/rcl_floor/build.sh $(VENV) build/rcl_floor
 	$(PY) bench/latency.py --executor events
 
 # The floor of a compiled node: bench/latency.py with a C node on rcl (stand-in filter) in place of

@@ -57,6 +57,7 @@ from typing import Any, TextIO
 import numpy as np
 
 BIN = Path(sys.executable).parent
+REPO = Path(__file__).resolve().parents[1]
 TARGET_P99_MS = 2.0
 TARGET_CPU_PCT = 10.0
 _CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -267,6 +268,48 @@ class Receiver:
         self.thread.join(timeout=2.0)
 
 
+class CReceiver:
+    """The receiver as a C program (bench/rcl_floor/receiver.c): the same rows, a fraction of
+    the CPU (the Python receiver takes about a core at 4 x 400 Hz, which a 2-core machine does
+    not have to spare)."""
+
+    def __init__(self, n_batteries: int, command: Path, tmp: Path, env: dict[str, str]) -> None:
+        self.topics = [f'/b{k + 1}/bhm/soc' for k in range(n_batteries)]
+        self.n = n_batteries
+        self.out = tmp / 'receiver.tsv'
+        self.odd = 0
+        self.rows: list[list[tuple[int, int, int, int]]] = [[] for _ in self.topics]
+        self.proc = subprocess.Popen([str(command), str(self.out), *self.topics], env=env,
+                                     stdout=subprocess.PIPE, text=True)
+        self.pid = self.proc.pid
+
+    def wait_for_publishers(self, timeout_s: float) -> bool:
+        assert self.proc.stdout is not None
+        ready: list[str] = []
+        reader = threading.Thread(target=lambda: ready.append(self.proc.stdout.readline()),
+                                  daemon=True)
+        reader.start()
+        reader.join(timeout_s)
+        return bool(ready) and ready[0].strip() == 'matched'
+
+    def collect(self) -> None:
+        """Stop the receiver and read its rows."""
+        self.proc.send_signal(signal.SIGINT)
+        out, _ = self.proc.communicate(timeout=30)
+        if self.proc.returncode != 0 or not self.out.exists():
+            msg = f'the C receiver failed (exit {self.proc.returncode}): {out!r}'
+            raise RuntimeError(msg)
+        self.odd = int(out.split()[-1])
+        table = np.loadtxt(self.out, dtype=np.int64, ndmin=2)
+        for k in range(self.n):
+            self.rows[k] = [tuple(r) for r in table[table[:, 0] == k, 1:].tolist()]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
 # --- the orchestrator -----------------------------------------------------------------------
 
 def cpu_ticks(pid: int) -> int:
@@ -320,10 +363,18 @@ def run_bench(args: argparse.Namespace) -> int:
         'estimator': args.estimator, 'initial_soc': 0.9,
         'executor': args.executor, 'sample_path': args.sample_path}}}))   # JSON is YAML
     procs: list[subprocess.Popen[Any]] = []
-    receiver: Receiver | None = None
+    receiver: Receiver | CReceiver | None = None
     ok = False
     try:
-        receiver = Receiver(args.batteries)
+        if args.receiver == 'c':
+            command = REPO / 'build' / 'rcl_floor' / 'receiver.sh'
+            if not command.exists():
+                print(f'error: {command} not built: run `make bench`, or use --receiver python',
+                      file=sys.stderr)
+                return 1
+            receiver = CReceiver(args.batteries, command, tmp, env)
+        else:
+            receiver = Receiver(args.batteries)
         estimators = []
         for k in range(args.batteries):
             cmd = (args.node_command.split() if args.node_command else [str(BIN / 'estimator')])
@@ -352,8 +403,9 @@ def run_bench(args: argparse.Namespace) -> int:
         assert driver.stdout is not None
         t0, w0, w1 = (int(v) for v in _read_line(driver.stdout, 'start', driver).split())
         _sleep_until_ns(w0)
+        receiver_pid = receiver.pid if isinstance(receiver, CReceiver) else os.getpid()
         watched = {'estimators': [p.pid for p in estimators], 'driver': [driver.pid],
-                   'receiver': [os.getpid()]}
+                   'receiver': [receiver_pid]}
         start = {pid: cpu_ticks(pid) for pids in watched.values() for pid in pids}
         m0 = time.monotonic()
         _sleep_until_ns(w1)
@@ -362,6 +414,8 @@ def run_bench(args: argparse.Namespace) -> int:
         done = json.loads(_read_line(driver.stdout, 'done', driver))
         time.sleep(1.0)   # estimates still in flight
         pct = {pid: 100.0 * (end[pid] - start[pid]) / _CLK_TCK / wall_s for pid in start}
+        if isinstance(receiver, CReceiver):
+            receiver.collect()
 
         rows = [np.asarray(r, dtype=np.int64).reshape(-1, 4) for r in receiver.rows]
         rows = [r[(r[:, 0] >= w0) & (r[:, 0] < w1)] for r in rows]
@@ -401,7 +455,8 @@ def run_bench(args: argparse.Namespace) -> int:
         ticks = sum(end[p] - start[p] for p in watched['estimators'])
         print(f'cpu_us_per_estimate: {ticks / _CLK_TCK / allrows.shape[0] * 1e6:.0f}')
         print(f'driver_cpu_pct: {pct[driver.pid]:.1f}')
-        print(f'receiver_cpu_pct: {pct[os.getpid()]:.1f}')
+        print(f'receiver: {args.receiver}')
+        print(f'receiver_cpu_pct: {pct[receiver_pid]:.1f}')
         print(f'driver_late_p99_ms: {done["late_p99_ms"]:.3f}')
         met = _ms(lat, 99) <= TARGET_P99_MS and np.mean(cpu) <= TARGET_CPU_PCT
         print(f'targets_met: {"yes" if met else "no"} '
@@ -427,6 +482,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--estimator', default='ekf')
     parser.add_argument('--executor', default='single_threaded',
                         help="the estimator's executor parameter (single_threaded or events)")
+    parser.add_argument('--receiver', choices=('c', 'python'), default='c',
+                        help='the receiver of the estimates: c (bench/rcl_floor/receiver.c, '
+                        'built by make bench) or python (rclpy, in this process)')
     parser.add_argument('--sample-path', default='rcl',
                         help="the estimator's sample_path parameter (rcl or rclpy)")
     parser.add_argument('--profile', metavar='DIR', default='',
