@@ -14,20 +14,28 @@ the filters evaluate their single state through the model's `SingleStateModel` m
 has them (on floats, each shared quantity once), keep the process noise of the last time step,
 and factor covariances with LAPACK's `potrf` directly; the arithmetic and its order are those of
 the plain formulas, so the results are the same.
+
+On a model with the `FloatStateModel` methods (the Thevenin, 2RC and NASA models),
+`make_estimator` goes further for Coulomb counting and the EKF: `FloatCoulombCounter` and
+`FloatExtendedKalmanFilter` hold the state and covariance as tuples of floats and do the
+small-matrix products in plain Python, with code unrolled for the state's size
+(`_float_kernels`), so a step makes no numpy call at all. Their results are those of the
+array filters up to the order in which BLAS sums a product (an ulp or so).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
 import math
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.core.adaptive import ResistanceAugmentedModel, augmented_tuning
 from bhm_nodes.core.battery import FilterTuning
-from bhm_nodes.core.models import BatteryModel, SingleStateModel
+from bhm_nodes.core.models import (BatteryModel, FloatStateModel, SingleStateModel,
+                                   has_float_state)
 
 FloatArray = NDArray[np.float64]
 
@@ -108,6 +116,10 @@ class _Estimator:
             raise ValueError(msg)
         self.x = x.copy()
         self.p = np.diag(np.square(self.tuning.initial_std)) if p is None else _symmetrize(p)
+
+    def snapshot(self) -> tuple[float, float, FloatArray, FloatArray]:
+        """Return `(soc, soc_std, x, p)`, the state and covariance as copies (an estimate's)."""
+        return self.soc, self.soc_std, self.x.copy(), self.p.copy()
 
     @property
     def soc(self) -> float:
@@ -214,6 +226,298 @@ class ExtendedKalmanFilter(_Estimator):
         v_post = self._one.voltage_one(self.x, i_out)
         return StepResult(voltage_pred_v=v_post, innovation_v=innovation,
                           innovation_std_v=_sqrt(s))
+
+
+# --- Filters on floats ---------------------------------------------------------------------------
+
+def _divisor(s: float) -> float:
+    """`s` to divide by: a zero as numpy's float, so the quotient is inf or NaN, not an error.
+
+    The array EKF divides an array by the innovation variance, which numpy turns into inf or
+    NaN (with its warning) when it is 0; Python would raise `ZeroDivisionError` instead.
+    """
+    return s if s != 0.0 else np.float64(s)  # type: ignore[return-value]
+
+
+class _FloatKernels(NamedTuple):
+    """The filters' small-matrix arithmetic for one state size, on floats (`_float_kernels`).
+
+    Matrices are tuples of rows, vectors tuples (a list will do as an argument).
+    """
+
+    # (F, P, Q) -> `sym(F P F' + Q)`: the covariance of the prediction.
+    propagate: Callable[..., tuple[tuple[float, ...], ...]]
+    # (F, P, Q, x, h, innovation, r) -> (x', P', s): `propagate`, then the Joseph-form update
+    # of the predicted `x` with the measurement row `h`, innovation and noise variance `r`; `s`
+    # is the innovation variance.
+    predict_update: Callable[..., tuple[tuple[float, ...], tuple[tuple[float, ...], ...], float]]
+    # (g, P) -> `g P g'`.
+    quadratic: Callable[..., float]
+    # (q, dt) -> `diag(q) dt`, exactly 0 off the diagonal.
+    diagonal_noise: Callable[..., tuple[tuple[float, ...], ...]]
+    # (q, dt, G, var, scale) -> `diag(q) dt + G var / scale`, with `G = g g'`.
+    noise: Callable[..., tuple[tuple[float, ...], ...]]
+
+
+_Names = list[str]
+_MatrixNames = list[list[str]]
+
+
+def _names(prefix: str, n: int) -> _Names:
+    return [f'{prefix}{i}' for i in range(n)]
+
+
+def _matrix_names(prefix: str, n: int) -> _MatrixNames:
+    return [[f'{prefix}{i}_{j}' for j in range(n)] for i in range(n)]
+
+
+def _target(names: _Names | _MatrixNames) -> str:
+    """An unpacking target for a vector or a matrix of names: `[a, b]`, `[[a, b], [c, d]]`."""
+    return '[' + ', '.join(_target(v) if isinstance(v, list) else v for v in names) + ']'
+
+
+def _tuple(items: list[str]) -> str:
+    return '(' + ', '.join(items) + (',)' if len(items) == 1 else ')')
+
+
+def _rows(m: _MatrixNames) -> str:
+    return _tuple([_tuple(row) for row in m])
+
+
+def _product(out: _MatrixNames, a: _MatrixNames, b: _MatrixNames, *, b_transposed: bool = False,
+             plus: list[list[str]] | None = None) -> list[str]:
+    """Lines `out = a b` (or `a b'`), each entry plus `plus` if given, as numpy adds them."""
+    n = len(out)
+    lines = []
+    for i in range(n):
+        for j in range(n):
+            terms = ' + '.join(f'{a[i][k]} * {b[j][k] if b_transposed else b[k][j]}'
+                               for k in range(n))
+            lines.append(f'    {out[i][j]} = ' + (terms if plus is None
+                                                  else f'({terms}) + {plus[i][j]}'))
+    return lines
+
+
+def _symmetrized(prefix: str, m: _MatrixNames) -> tuple[list[str], _MatrixNames]:
+    """Lines computing `0.5 * (M + M')`, and the names of its entries.
+
+    The two entries of an off-diagonal pair are the same sum, computed once.
+    """
+    n = len(m)
+    lines = [f'    {prefix}{i}_{j} = 0.5 * ({m[i][j]} + {m[j][i]})'
+             for i in range(n) for j in range(i, n)]
+    return lines, [[f'{prefix}{min(i, j)}_{max(i, j)}' for j in range(n)] for i in range(n)]
+
+
+def _kernel_source(n: int) -> str:
+    """Source of the functions of `_FloatKernels` for `n` states, as straight-line Python.
+
+    One name per entry. Each entry is the sum of its products in index order, as the textbook
+    product (BLAS may add them in another order, which changes the last bit at most), and the
+    expressions are those of `ExtendedKalmanFilter` and `_Estimator._process_noise`: `F P F' + Q`
+    as `(F P) F'`, the Joseph form `(I - k h) P (I - k h)' + r k k'`, both symmetrized as
+    `0.5 (M + M')`.
+    """
+    r = range(n)
+    f, p, q = _matrix_names('f', n), _matrix_names('p', n), _matrix_names('q', n)
+    x, h, ph, k = _names('x', n), _names('h', n), _names('ph', n), _names('k', n)
+    e = _matrix_names('e', n)
+    unpack = {'f': f'    {_target(f)} = f', 'p': f'    {_target(p)} = p',
+              'q': f'    {_target(q)} = q', 'x': f'    {_target(x)} = x',
+              'h': f'    {_target(h)} = h'}
+    # The prediction's covariance `y`, from `f`, `p`, `q`.
+    prediction = (_product(_matrix_names('a', n), f, p)
+                  + _product(_matrix_names('m', n), _matrix_names('a', n), f, b_transposed=True,
+                             plus=q))
+    sym_lines, y = _symmetrized('y', _matrix_names('m', n))
+    prediction += sym_lines
+    # The update of `x` and of the covariance `y`, into `z`.
+    update = [f'    {ph[i]} = ' + ' + '.join(f'{y[i][j]} * {h[j]}' for j in r) for i in r]
+    update += ['    s = (' + ' + '.join(f'{h[i]} * {ph[i]}' for i in r) + ') + r',
+               '    d = _divisor(s)']
+    update += [f'    {k[i]} = {ph[i]} / d' for i in r]
+    # `I - k h'` entry by entry, as numpy subtracts the outer product from the identity.
+    update += [f'    {e[i][j]} = {1.0 if i == j else 0.0!r} - {k[i]} * {h[j]}'
+               for i in r for j in r]
+    update += _product(_matrix_names('b', n), e, y)
+    update += _product(_matrix_names('c', n), _matrix_names('b', n), e, b_transposed=True,
+                       plus=[[f'r * ({k[i]} * {k[j]})' for j in r] for i in r])
+    sym_lines, z = _symmetrized('z', _matrix_names('c', n))
+    update += sym_lines
+    x_new = _tuple([f'{x[i]} + {k[i]} * innovation' for i in r])
+    g, qs, o = _names('g', n), _names('q', n), _matrix_names('o', n)
+    diagonal = [[f'{qs[i]} * dt' if i == j else '0.0' for j in r] for i in r]
+    lines = [
+        'def propagate(f, p, q):', unpack['f'], unpack['p'], unpack['q'], *prediction,
+        f'    return {_rows(y)}', '',
+        'def predict_update(f, p, q, x, h, innovation, r):',
+        unpack['f'], unpack['p'], unpack['q'], unpack['x'], unpack['h'], *prediction, *update,
+        f'    return {x_new}, {_rows(z)}, s', '',
+        'def quadratic(g, p):', f'    {_target(g)} = g', unpack['p'],
+        *[f'    t{j} = ' + ' + '.join(f'{g[i]} * {p[i][j]}' for i in r) for j in r],
+        '    return ' + ' + '.join(f't{j} * {g[j]}' for j in r), '',
+        'def diagonal_noise(q, dt):', f'    {_target(qs)} = q', f'    return {_rows(diagonal)}',
+        '',
+        'def noise(q, dt, o, var, scale):', f'    {_target(qs)} = q', f'    {_target(o)} = o',
+        '    return ' + _rows([[f'{diagonal[i][j]} + {o[i][j]} * var / scale' for j in r]
+                               for i in r]), '']
+    return '\n'.join(lines)
+
+
+@cache
+def _float_kernels(n: int) -> _FloatKernels:
+    """The filters' covariance arithmetic for `n` states, on floats, compiled once per size.
+
+    A loop over 2-4 numbers costs more in Python than the arithmetic it does, so the products
+    are written out (`_kernel_source`) and compiled.
+    """
+    namespace: dict[str, object] = {'_divisor': _divisor}
+    exec(compile(_kernel_source(n), f'<float filter kernels, n={n}>', 'exec'), namespace)
+    return _FloatKernels(*(namespace[name] for name in _FloatKernels._fields))  # type: ignore
+
+
+class _OnFloats(_Estimator):
+    """State and covariance as tuples of floats, through the model's `FloatStateModel` methods.
+
+    `x` and `p` stay arrays to the outside: reading one builds a new array (so changing it in
+    place does not change the estimator: assign it), assigning one stores its floats.
+    """
+
+    def __init__(self, model: BatteryModel, tuning: FilterTuning) -> None:
+        if not has_float_state(model):
+            msg = f'model {model.name!r} has no FloatStateModel methods'
+            raise TypeError(msg)
+        self._n = model.n_states
+        self._floats: FloatStateModel = model   # type: ignore[assignment]
+        self._kernels = _float_kernels(self._n)
+        self._xf: tuple[float, ...] = ()
+        self._pf: tuple[tuple[float, ...], ...] = ()
+        super().__init__(model, tuning)
+        self._q_floats = tuple(float(v) for v in tuning.process_noise_density)
+        self._with_current = tuning.current_noise_std_a > 0
+        self._current_std = tuning.current_noise_std_a
+        self._charge_c = model.capacity_ah * 3600.0
+        # (dt, soc gradient) -> discrete process noise, and what of it does not depend on dt
+        # (for the gradient it was made for), as the array filters keep them.
+        self._qf_key: tuple[float, tuple[float, ...] | None] | None = None
+        self._qf: tuple[tuple[float, ...], ...] = ()
+        self._qf_parts: tuple[tuple[float, ...], tuple[tuple[float, ...], ...],
+                              float] | None = None
+
+    @property  # type: ignore[override]
+    def x(self) -> FloatArray:
+        """The state, shape `(n,)` (a new array: assign to change it)."""
+        return np.array(self._xf)
+
+    @x.setter
+    def x(self, value: FloatArray) -> None:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (self._n,):
+            msg = f'expected a state of shape ({self._n},), got {arr.shape}'
+            raise ValueError(msg)
+        self._xf = tuple(arr.tolist())
+
+    @property  # type: ignore[override]
+    def p(self) -> FloatArray:
+        """The covariance, shape `(n, n)` (a new array: assign to change it)."""
+        return np.array(self._pf)
+
+    @p.setter
+    def p(self, value: FloatArray) -> None:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (self._n, self._n):
+            msg = f'expected a covariance of shape ({self._n}, {self._n}), got {arr.shape}'
+            raise ValueError(msg)
+        self._pf = tuple(tuple(row) for row in arr.tolist())
+
+    @property
+    def soc(self) -> float:
+        """Current SOC estimate."""
+        return self._floats.soc_floats(self._xf)
+
+    @property
+    def soc_std(self) -> float:
+        """Standard deviation of the SOC estimate, `sqrt(g P g')` with `g = d soc / d x`."""
+        g = self._floats.soc_gradient_floats(self._xf)
+        return math.sqrt(max(self._kernels.quadratic(g, self._pf), 0.0))
+
+    def snapshot(self) -> tuple[float, float, FloatArray, FloatArray]:
+        """Return `(soc, soc_std, x, p)`, the state and covariance as new arrays."""
+        x, p, model = self._xf, self._pf, self._floats
+        soc_var = self._kernels.quadratic(model.soc_gradient_floats(x), p)   # as `soc_std`
+        return model.soc_floats(x), math.sqrt(max(soc_var, 0.0)), np.array(x), np.array(p)
+
+    def _process_noise_floats(self, dt_s: float,
+                              x: tuple[float, ...]) -> tuple[tuple[float, ...], ...]:
+        """`_Estimator._process_noise` at the state `x`, by rows of floats."""
+        g = self._floats.soc_gradient_floats(x) if self._with_current else None
+        key = (dt_s, g)
+        if key == self._qf_key:
+            return self._qf
+        # `diag(q) dt` is exactly 0 off the diagonal, as `_process_noise` makes it for any dt.
+        if g is None:
+            qd = self._kernels.diagonal_noise(self._q_floats, dt_s)
+        else:
+            parts = self._qf_parts
+            if parts is None or parts[0] != g:
+                outer = tuple(tuple(gi * gj for gj in g) for gi in g)
+                parts = self._qf_parts = (g, outer, max(sum(v * v for v in g), 1e-300) ** 2)
+            # Current-sensor noise along the SOC direction, as in `_process_noise`.
+            sigma_soc = self._current_std * dt_s / self._charge_c
+            qd = self._kernels.noise(self._q_floats, dt_s, parts[1], sigma_soc ** 2, parts[2])
+        self._qf_key, self._qf = key, qd
+        return qd
+
+    def _predict_floats(self, dt_s: float, current_a: float
+                        ) -> tuple[tuple[float, ...], tuple[tuple[float, ...], ...],
+                                   tuple[tuple[float, ...], ...]]:
+        """The predicted state, the state Jacobian and the process noise (`_predict`'s parts).
+
+        The process noise is that of the predicted state, as in `_predict`.
+        """
+        x, f = self._floats.predict_floats(self._xf, current_a, dt_s)
+        return x, f, self._process_noise_floats(dt_s, x)
+
+
+class FloatCoulombCounter(_OnFloats, CoulombCounter):
+    """`CoulombCounter` on floats, for a model with the `FloatStateModel` methods."""
+
+    def step(self, dt_s: float, current_a: float, voltage_v: float,
+             output_current_a: float | None = None) -> StepResult:
+        """Propagate only; the voltage is used for the reported prediction error alone."""
+        current_a, dt_s = float(current_a), float(dt_s)
+        i_out = current_a if output_current_a is None else float(output_current_a)
+        model = self._floats
+        x, f, q = self._predict_floats(dt_s, current_a)
+        self._pf = self._kernels.propagate(f, self._pf, q)
+        x = self._xf = model.clamp_floats(x)
+        v_pred = model.voltage_floats(x, i_out)
+        return StepResult(voltage_pred_v=v_pred, innovation_v=voltage_v - v_pred,
+                          innovation_std_v=0.0)
+
+
+class FloatExtendedKalmanFilter(_OnFloats, ExtendedKalmanFilter):
+    """`ExtendedKalmanFilter` on floats, for a model with the `FloatStateModel` methods.
+
+    The same predict (process noise with the current-sensor term along the SOC gradient),
+    Joseph-form update, symmetrization and SOC clamp, in the same order.
+    """
+
+    def step(self, dt_s: float, current_a: float, voltage_v: float,
+             output_current_a: float | None = None) -> StepResult:
+        """Predict with the model, then update with the measured voltage."""
+        current_a, dt_s = float(current_a), float(dt_s)
+        i_out = current_a if output_current_a is None else float(output_current_a)
+        model = self._floats
+        x, f, q = self._predict_floats(dt_s, current_a)
+        v_prior, h = model.measure_floats(x, i_out)
+        innovation = float(voltage_v) - v_prior
+        # The covariance's prediction and update in one go (one call, no tuples in between).
+        x, self._pf, s = self._kernels.predict_update(f, self._pf, q, x, h, innovation,
+                                                      self._r_v2)
+        x = self._xf = model.clamp_floats(x)
+        # `StepResult(voltage_pred_v, innovation_v, innovation_std_v)`, by position (faster).
+        return StepResult(model.voltage_floats(x, i_out), innovation, _sqrt(s))
 
 
 def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[FloatArray,
@@ -341,14 +645,18 @@ def make_estimator(name: str, model: BatteryModel, tuning: FilterTuning) -> _Est
     (`bhm_nodes.core.adaptive`): SOC and the ohmic resistance are estimated together, so a
     resistance drifting during the flight is not read as lost charge. Their `model` is the
     augmented one (one more state, `r0_scale`).
+
+    `cc` and `ekf` run on floats (`FloatCoulombCounter`, `FloatExtendedKalmanFilter`) when the
+    model has the `FloatStateModel` methods, else on arrays.
     """
     if name in ('ekf' + JOINT_SUFFIX, 'ukf' + JOINT_SUFFIX):
         return make_estimator(name.removesuffix(JOINT_SUFFIX), ResistanceAugmentedModel(model),
                               augmented_tuning(tuning))
     if name == 'cc':
-        return CoulombCounter(model, tuning)
+        return (FloatCoulombCounter if has_float_state(model) else CoulombCounter)(model, tuning)
     if name == 'ekf':
-        return ExtendedKalmanFilter(model, tuning)
+        return (FloatExtendedKalmanFilter if has_float_state(model)
+                else ExtendedKalmanFilter)(model, tuning)
     if name == 'ukf':
         return UnscentedKalmanFilter(model, tuning)
     msg = f'unknown estimator {name!r}; expected one of {", ".join(ESTIMATOR_NAMES)}'

@@ -21,9 +21,11 @@ The filters advance one state per step, where numpy's cost per call (microsecond
 arithmetic on two or three numbers. So each model also offers the `SingleStateModel` methods,
 which evaluate one state on plain floats and compute what a step and its Jacobian (or the
 voltage and its Jacobian) share once, with the same operations as the array methods, hence the
-same values. The array methods skip work that does not change their results: derivatives the
-caller does not need, the decay `exp(-dt/tau)` of a constant time constant over a repeated time
-step, and numpy's wrappers around its element-wise functions.
+same values. The `FloatStateModel` methods go one step further for the EKF: the state, the
+Jacobians and the SOC clamp as tuples of floats, with no array at all (the `SingleStateModel`
+methods wrap them in arrays). The array methods skip work that does not change their results:
+derivatives the caller does not need, the decay `exp(-dt/tau)` of a constant time constant over
+a repeated time step, and numpy's wrappers around its element-wise functions.
 """
 from __future__ import annotations
 
@@ -180,6 +182,46 @@ class SingleStateModel(BatteryModel, Protocol):
 
     def voltage_one(self, x: FloatArray, current_a: float) -> float:
         """Return `float(voltage(x, i))`."""
+
+
+class FloatStateModel(BatteryModel, Protocol):
+    """A `BatteryModel` that evaluates one state held as a tuple of floats, for the float EKF.
+
+    The same quantities as the `BatteryModel` methods named in each docstring for a state of
+    shape `(n,)` with a scalar current and time step, with the same values, as floats: a state
+    or a Jacobian row is a tuple of `n` floats, a state Jacobian a tuple of `n` rows. The
+    arguments are not validated (the filter's hot path): `state` is a tuple (or list) of `n`
+    floats, the current and time step Python floats.
+    """
+
+    def predict_floats(self, state: tuple[float, ...], current_a: float, dt_s: float
+                       ) -> tuple[tuple[float, ...], tuple[tuple[float, ...], ...]]:
+        """Return `(step(x, i, dt), state_jacobian(x, i, dt))`, the Jacobian by rows."""
+
+    def measure_floats(self, state: tuple[float, ...],
+                       current_a: float) -> tuple[float, tuple[float, ...]]:
+        """Return `(voltage(x, i), output_jacobian(x, i))`."""
+
+    def voltage_floats(self, state: tuple[float, ...], current_a: float) -> float:
+        """Return `voltage(x, i)`."""
+
+    def soc_floats(self, state: tuple[float, ...]) -> float:
+        """Return `soc(x)`."""
+
+    def soc_gradient_floats(self, state: tuple[float, ...]) -> tuple[float, ...]:
+        """Return `soc_gradient(x)`."""
+
+    def clamp_floats(self, state: tuple[float, ...]) -> tuple[float, ...]:
+        """Return `clamp(x)` (the state itself when nothing is clamped)."""
+
+
+FLOAT_STATE_METHODS = ('predict_floats', 'measure_floats', 'voltage_floats', 'soc_floats',
+                       'soc_gradient_floats', 'clamp_floats')
+
+
+def has_float_state(model: object) -> bool:
+    """Whether `model` offers the `FloatStateModel` methods."""
+    return all(callable(getattr(model, name, None)) for name in FLOAT_STATE_METHODS)
 
 
 # --- SOC lookup tables ---------------------------------------------------------------------------
@@ -451,11 +493,13 @@ def _check_state(x: ArrayLike, n: int) -> FloatArray:
 class _SocFirstState:
     """Shared by the models whose first state is the SOC and whose voltage is `e - r0(soc) * i`.
 
-    A model supplies `n_states`, the table `_r0`, `_source` (`e` of a validated state array)
-    and `_voltage_floats` (the voltage of one state on floats).
+    A model supplies `n_states`, the table `_r0`, `_source` (`e` of a validated state array),
+    `_voltage_floats` (the voltage of one state on floats) and `_SOC_GRADIENT` (`[1, 0, ...]` as
+    a tuple of `n_states` floats).
     """
 
     _r0: _SocTable
+    _SOC_GRADIENT: tuple[float, ...] = ()
 
     @property
     def n_states(self) -> int:
@@ -548,6 +592,30 @@ class _SocFirstState:
         out[..., 0] = _clip01(out[..., 0])
         return out
 
+    # `FloatStateModel`: what does not depend on the model's circuit (the subclasses add
+    # `predict_floats` and `measure_floats`).
+
+    def voltage_floats(self, state: tuple[float, ...], current_a: float) -> float:
+        """`FloatStateModel.voltage_floats`: `_voltage_floats` of the unpacked state."""
+        return self._voltage_floats(*state, current_a)
+
+    def soc_floats(self, state: tuple[float, ...]) -> float:
+        """`FloatStateModel.soc_floats`: the first state."""
+        return state[0]
+
+    def soc_gradient_floats(self, state: tuple[float, ...]) -> tuple[float, ...]:
+        """`FloatStateModel.soc_gradient_floats`: `(1, 0, ...)` whatever the state."""
+        return self._SOC_GRADIENT
+
+    def clamp_floats(self, state: tuple[float, ...]) -> tuple[float, ...]:
+        """`FloatStateModel.clamp_floats`: the SOC clipped to [0, 1] as `clamp` does."""
+        s = state[0]
+        if s < 0.0:
+            return (0.0, *state[1:])
+        if s > 1.0:
+            return (1.0, *state[1:])
+        return state
+
 
 # --- Thevenin 1RC --------------------------------------------------------------------------------
 
@@ -573,6 +641,7 @@ class TheveninModel(_SocFirstState):
     name: str = 'thevenin'
     state_names: tuple[str, ...] = ('soc', 'up_v')
     soc_breakpoints: tuple[float, ...] | None = None
+    _SOC_GRADIENT = (1.0, 0.0)   # no annotation: a class constant, not a dataclass field
     _r0: _SocTable = field(init=False, repr=False, compare=False)
     _rp: _SocTable = field(init=False, repr=False, compare=False)
     _cp: _SocTable = field(init=False, repr=False, compare=False)
@@ -665,19 +734,31 @@ class TheveninModel(_SocFirstState):
         """`e = OCV(soc) - up` of a validated state (the voltage is `e - r0 * i`)."""
         return self.ocv.voltage(x[..., 0]) - x[..., 1]
 
+    def predict_floats(self, state: tuple[float, ...], current_a: float, dt_s: float
+                       ) -> tuple[tuple[float, float], tuple[tuple[float, float], ...]]:
+        """`FloatStateModel.predict_floats`: the step and `[[1, 0], [dup'/dsoc, a]]`."""
+        s, up = state
+        up_next, a, dup = _rc_step_one(up, current_a, dt_s, self._rp, self._cp, s)
+        soc = s - self.coulombic_efficiency * current_a * dt_s / self.capacity_c
+        return (soc, up_next), ((1.0, 0.0), (dup, a))
+
+    def measure_floats(self, state: tuple[float, ...],
+                       current_a: float) -> tuple[float, tuple[float, float]]:
+        """`FloatStateModel.measure_floats`: the voltage and `[dOCV/dsoc - i dr0/dsoc, -1]`."""
+        s, up = state
+        v = self._ocv_at(s) - up - self._r0.value_at(s) * current_a
+        return v, (self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0)
+
     def predict_one(self, x: FloatArray, current_a: float,
                     dt_s: float) -> tuple[FloatArray, FloatArray]:
         """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
-        s, up = x.tolist()
-        up_next, a, dup = _rc_step_one(up, current_a, dt_s, self._rp, self._cp, s)
-        soc = s - self.coulombic_efficiency * current_a * dt_s / self.capacity_c
-        return np.array([soc, up_next]), np.array([[1.0, 0.0], [dup, a]])
+        state, jac = self.predict_floats(x.tolist(), current_a, dt_s)
+        return np.array(state), np.array(jac)
 
     def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
         """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
-        s, up = x.tolist()
-        v = self._ocv_at(s) - up - self._r0.value_at(s) * current_a
-        return v, np.array([self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0])
+        v, h = self.measure_floats(x.tolist(), current_a)
+        return v, np.array(h)
 
     def voltage_one(self, x: FloatArray, current_a: float) -> float:
         """Return `float(voltage(x, i))` for one state (on floats)."""
@@ -728,6 +809,7 @@ class Rc2Model(_SocFirstState):
     coulombic_efficiency: float = 1.0
     name: str = field(default='rc2', init=False)
     state_names: tuple[str, ...] = field(default=('soc', 'v1_v', 'v2_v'), init=False)
+    _SOC_GRADIENT = (1.0, 0.0, 0.0)   # no annotation: a class constant, not a dataclass field
     _r0: _SocTable = field(init=False, repr=False, compare=False)
     _r1: _SocTable = field(init=False, repr=False, compare=False)
     _c1: _SocTable = field(init=False, repr=False, compare=False)
@@ -840,22 +922,32 @@ class Rc2Model(_SocFirstState):
         """`e = OCV(soc) - v1 - v2` of a validated state (the voltage is `e - r0 * i`)."""
         return self.ocv.voltage(x[..., 0]) - x[..., 1] - x[..., 2]
 
-    def predict_one(self, x: FloatArray, current_a: float,
-                    dt_s: float) -> tuple[FloatArray, FloatArray]:
-        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
-        s, v1, v2 = x.tolist()
+    def predict_floats(self, state: tuple[float, ...], current_a: float, dt_s: float
+                       ) -> tuple[tuple[float, float, float], tuple[tuple[float, ...], ...]]:
+        """`FloatStateModel.predict_floats`: the step and its Jacobian (see `state_jacobian`)."""
+        s, v1, v2 = state
         v1_next, a1, dv1 = _rc_step_one(v1, current_a, dt_s, self._r1, self._c1, s)
         v2_next, a2, dv2 = _rc_step_one(v2, current_a, dt_s, self._r2, self._c2, s)
         soc = s - self.coulombic_efficiency * current_a * dt_s / self.capacity_c
-        return (np.array([soc, v1_next, v2_next]),
-                np.array([[1.0, 0.0, 0.0], [dv1, a1, 0.0], [dv2, 0.0, a2]]))
+        return (soc, v1_next, v2_next), ((1.0, 0.0, 0.0), (dv1, a1, 0.0), (dv2, 0.0, a2))
+
+    def measure_floats(self, state: tuple[float, ...],
+                       current_a: float) -> tuple[float, tuple[float, float, float]]:
+        """`FloatStateModel.measure_floats`: the voltage and `[dOCV/dsoc - i dr0/dsoc, -1, -1]`."""
+        s, v1, v2 = state
+        v = self._ocv_at(s) - v1 - v2 - self._r0.value_at(s) * current_a
+        return v, (self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0, -1.0)
+
+    def predict_one(self, x: FloatArray, current_a: float,
+                    dt_s: float) -> tuple[FloatArray, FloatArray]:
+        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
+        state, jac = self.predict_floats(x.tolist(), current_a, dt_s)
+        return np.array(state), np.array(jac)
 
     def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
         """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
-        s, v1, v2 = x.tolist()
-        v = self._ocv_at(s) - v1 - v2 - self._r0.value_at(s) * current_a
-        return v, np.array([self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0,
-                            -1.0])
+        v, h = self.measure_floats(x.tolist(), current_a)
+        return v, np.array(h)
 
     def voltage_one(self, x: FloatArray, current_a: float) -> float:
         """Return `float(voltage(x, i))` for one state (on floats)."""
@@ -1351,14 +1443,14 @@ class NasaCircuitModel:
         jac[..., 2, 2] += np.broadcast_to(st.a_s, shape)
         return jac
 
-    def predict_one(self, x: FloatArray, current_a: float,
-                    dt_s: float) -> tuple[FloatArray, FloatArray]:
-        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats).
+    def predict_floats(self, state: tuple[float, ...], current_a: float, dt_s: float
+                       ) -> tuple[tuple[float, float, float], tuple[tuple[float, ...], ...]]:
+        """`FloatStateModel.predict_floats`: the step and its Jacobian, by rows.
 
         The expressions of `step`, `state_jacobian` and `output_jacobian`, with the SOC
         functions evaluated once at the state's SOC and once at the step's mid-point.
         """
-        qb, qcp, qcs = x.tolist()
+        qb, qcp, qcs = state
         i, dt = current_a, dt_s
         s = 1.0 - (self.qmax_c - qb) / self.cmax_c
         cb, dcb, ccp, dccp = self._cb_ccp_at(s)
@@ -1370,7 +1462,7 @@ class NasaCircuitModel:
         a_s = _exp_decay(dt, tau_s)
         g_cp = tau_cp * (1.0 - a_cp)
         g_s = tau_s * (1.0 - a_s)
-        x_next = np.array([qb - ib * dt, a_cp * qcp + g_cp * ib, a_s * qcs + g_s * ib])
+        x_next = (qb - ib * dt, a_cp * qcp + g_cp * ib, a_s * qcs + g_s * ib)
         # d ib / d x: the output Jacobian over Rp.
         dv_dqb = 1.0 / cb + (-qb * dcb / cb**2 + qcp * dccp / ccp**2) / self.cmax_c
         d0 = (dv_dqb + 0.0 * i) / self.rp_ohm
@@ -1379,19 +1471,54 @@ class NasaCircuitModel:
         dtau_dqb = (drcp_m * ccp_m + rcp_m * dccp_m) / self.cmax_c
         da_dtau = a_cp * dt / tau_cp**2
         dg_dtau = (1.0 - a_cp) - a_cp * dt / tau_cp
-        jac = np.array([
-            [-dt * d0 + 1.0, -dt * d1, -dt * d2],
-            [g_cp * d0 + (da_dtau * qcp + dg_dtau * ib) * dtau_dqb, g_cp * d1 + a_cp, g_cp * d2],
-            [g_s * d0, g_s * d1, g_s * d2 + a_s]])
+        jac = (
+            (-dt * d0 + 1.0, -dt * d1, -dt * d2),
+            (g_cp * d0 + (da_dtau * qcp + dg_dtau * ib) * dtau_dqb, g_cp * d1 + a_cp, g_cp * d2),
+            (g_s * d0, g_s * d1, g_s * d2 + a_s))
         return x_next, jac
 
-    def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
-        """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
-        qb, qcp, qcs = x.tolist()
+    def measure_floats(self, state: tuple[float, ...],
+                       current_a: float) -> tuple[float, tuple[float, float, float]]:
+        """`FloatStateModel.measure_floats`: the voltage and its gradient."""
+        qb, qcp, qcs = state
         cb, dcb, ccp, dccp = self._cb_ccp_at(1.0 - (self.qmax_c - qb) / self.cmax_c)
         v = qb / cb - qcp / ccp - qcs / self.cs_f - 0.0 * current_a
         dv_dqb = 1.0 / cb + (-qb * dcb / cb**2 + qcp * dccp / ccp**2) / self.cmax_c
-        return v, np.array([dv_dqb + 0.0 * current_a, -1.0 / ccp, -1.0 / self.cs_f])
+        return v, (dv_dqb + 0.0 * current_a, -1.0 / ccp, -1.0 / self.cs_f)
+
+    def voltage_floats(self, state: tuple[float, ...], current_a: float) -> float:
+        """`FloatStateModel.voltage_floats`: `_voltage_floats` of the unpacked state."""
+        qb, qcp, qcs = state
+        return self._voltage_floats(qb, qcp, qcs, current_a)
+
+    def soc_floats(self, state: tuple[float, ...]) -> float:
+        """`FloatStateModel.soc_floats`: `1 - (qmax - qb)/cmax`."""
+        return 1.0 - (self.qmax_c - state[0]) / self.cmax_c
+
+    def soc_gradient_floats(self, state: tuple[float, ...]) -> tuple[float, ...]:
+        """`FloatStateModel.soc_gradient_floats`: `(1/cmax, 0, 0)` whatever the state."""
+        return (1.0 / self.cmax_c, 0.0, 0.0)
+
+    def clamp_floats(self, state: tuple[float, ...]) -> tuple[float, ...]:
+        """`FloatStateModel.clamp_floats`: `qb` clipped as `clamp` does (NaN left as it is)."""
+        qb = state[0]
+        low, high = self.qmax_c - self.cmax_c, self.qmax_c
+        if qb < low:
+            return (low, *state[1:])
+        if qb > high:
+            return (high, *state[1:])
+        return state
+
+    def predict_one(self, x: FloatArray, current_a: float,
+                    dt_s: float) -> tuple[FloatArray, FloatArray]:
+        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
+        state, jac = self.predict_floats(x.tolist(), current_a, dt_s)
+        return np.array(state), np.array(jac)
+
+    def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
+        """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
+        v, h = self.measure_floats(x.tolist(), current_a)
+        return v, np.array(h)
 
     def voltage_one(self, x: FloatArray, current_a: float) -> float:
         """Return `float(voltage(x, i))` for one state (on floats)."""

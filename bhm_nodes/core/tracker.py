@@ -5,6 +5,10 @@ initializes the estimator from the first good voltage when no initial SOC is giv
 step's current (the mean of the two samples bounding it), steps the estimator, and returns an
 `SocEstimate` or the reason the sample was skipped. The ROS node and the offline evaluator both
 call it, so a replayed bag and a live battery are processed the same way.
+
+It runs once per sample, up to hundreds of times a second, so its own work is kept to plain
+float arithmetic: the estimator hands over its SOC, uncertainty and copies of its state in one
+call (`snapshot`, without numpy on the float filters).
 """
 from __future__ import annotations
 
@@ -167,7 +171,9 @@ class SocTracker:
 
     def check(self, sample: Sample) -> str:
         """Return why `sample` cannot be used, or '' when it can."""
-        if not all(math.isfinite(v) for v in (sample.t_s, sample.voltage_v, sample.current_a)):
+        isfinite = math.isfinite
+        if not (isfinite(sample.t_s) and isfinite(sample.voltage_v)
+                and isfinite(sample.current_a)):
             return (f'non-finite sample (t={sample.t_s}, v={sample.voltage_v}, '
                     f'i={sample.current_a})')
         if not self._v_low <= sample.voltage_v <= self._v_high:
@@ -270,9 +276,7 @@ class SocTracker:
 
     def _estimate(self, sample: Sample, v_pred: float, innovation: float, innovation_std: float,
                   status: int, message: str) -> SocEstimate:
-        est = self.estimator
-        return SocEstimate(
-            t_s=sample.t_s, soc=est.soc, soc_std=est.soc_std, state=est.x.copy(),
-            covariance=est.p.copy(), voltage_v=sample.voltage_v, current_a=sample.current_a,
-            voltage_pred_v=v_pred, innovation_v=innovation, innovation_std_v=innovation_std,
-            status=status, status_message=message)
+        soc, soc_std, state, covariance = self.estimator.snapshot()
+        # By position, in the order of the fields: a microsecond less than by keyword.
+        return SocEstimate(sample.t_s, soc, soc_std, state, covariance, sample.voltage_v,
+                           sample.current_a, v_pred, innovation, innovation_std, status, message)
