@@ -52,6 +52,7 @@ typedef struct {
   /* Woken by the rmw's new-message callback where it has one (Fast DDS does): cheaper than an
    * rcl wait set, which attaches and detaches its conditions on every wait. */
   int notified;
+  int in_listener;      /* dispatch "listener": samples handled on the middleware's thread */
   pthread_mutex_t mutex;
   pthread_cond_t cond;
   int pending;
@@ -147,18 +148,25 @@ static void on_new_message(const void *user_data, size_t number_of_events) {
 static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
   static char *kwlist[] = {"node_pointer", "callback", "input_topic", "soc_topic", "state_topic",
                            "input_qos", "output_qos", "frame_id", "model", "estimator",
-                           "state_names", NULL};
+                           "state_names", "dispatch", NULL};
   unsigned long long pointer;
   PyObject *callback, *input_qos, *output_qos, *names;
   const char *input_topic, *soc_topic, *state_topic, *frame_id, *model, *estimator;
+  const char *dispatch = "thread";
   if (self->entities || self->running) {
     PyErr_SetString(PyExc_RuntimeError, "SampleLoop is already initialized");
     return -1;
   }
-  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsssOOsssO", kwlist, &pointer, &callback,
+  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsssOOsssO|s", kwlist, &pointer, &callback,
                                    &input_topic, &soc_topic, &state_topic, &input_qos,
-                                   &output_qos, &frame_id, &model, &estimator, &names))
+                                   &output_qos, &frame_id, &model, &estimator, &names,
+                                   &dispatch))
     return -1;
+  if (strcmp(dispatch, "thread") != 0 && strcmp(dispatch, "listener") != 0) {
+    PyErr_Format(PyExc_ValueError, "dispatch must be 'thread' or 'listener', got '%s'", dispatch);
+    return -1;
+  }
+  self->in_listener = dispatch[0] == 'l';
   if (!PyCallable_Check(callback)) {
     PyErr_SetString(PyExc_TypeError, "callback must be callable");
     return -1;
@@ -307,10 +315,14 @@ static int fill_outputs(SampleLoop *self, PyObject *answer) {
   return 1;
 }
 
-/* Called with the thread's Python thread state current and the GIL released. */
+/* Called without the GIL; `thread_state` is this thread's own (NULL: PyGILState's). */
 static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
   const sensor_msgs__msg__BatteryState *in = &self->in;
-  PyEval_RestoreThread(thread_state);
+  PyGILState_STATE gil = PyGILState_UNLOCKED;
+  if (thread_state)
+    PyEval_RestoreThread(thread_state);
+  else
+    gil = PyGILState_Ensure();
   PyObject *answer = PyObject_CallFunction(
       self->callback, "iIdddid", (int)in->header.stamp.sec, (unsigned int)in->header.stamp.nanosec,
       (double)in->voltage, (double)in->current, (double)in->temperature,
@@ -321,7 +333,10 @@ static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
     self->n_errors++;
     PyErr_Print();
   }
-  (void)PyEval_SaveThread();
+  if (thread_state)
+    (void)PyEval_SaveThread();
+  else
+    PyGILState_Release(gil);
   if (publish <= 0) return;
   if (rcl_publish(&self->soc_pub, &self->soc_out, NULL) != RCL_RET_OK ||
       rcl_publish(&self->state_pub, &self->state_out, NULL) != RCL_RET_OK) {
@@ -392,6 +407,38 @@ static void *run(void *arg) {
   return NULL;
 }
 
+static __thread PyThreadState *listener_state = NULL;
+
+/* dispatch "listener": the rmw's new-message callback takes and handles the samples itself, on
+ * the middleware's receiving thread (no second thread to wake). That thread gets one Python
+ * thread state for its life; a Python thread (the callback can run in the one registering it)
+ * uses its own. */
+static void on_new_message_listener(const void *user_data, size_t number_of_events) {
+  SampleLoop *self = (SampleLoop *)user_data;
+  (void)number_of_events;
+  pthread_mutex_lock(&self->mutex);
+  if (!self->stop) {
+    PyThreadState *state = listener_state;
+    if (!state && !PyGILState_GetThisThreadState()) {
+      (void)PyGILState_Ensure();   /* never released: the state lives as long as the thread */
+      state = listener_state = PyEval_SaveThread();
+    }
+    while (!self->stop) {
+      rmw_message_info_t info;
+      rcl_ret_t ret = rcl_take(&self->sub, &self->in, &info, NULL);
+      if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
+      if (ret != RCL_RET_OK) {
+        self->n_errors++;
+        rcl_reset_error();
+        break;
+      }
+      self->n_taken++;
+      handle_sample(self, state);
+    }
+  }
+  pthread_mutex_unlock(&self->mutex);
+}
+
 static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
   if (!(self->entities & E_WAIT)) {
     PyErr_SetString(PyExc_RuntimeError, "SampleLoop is closed");
@@ -399,6 +446,19 @@ static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)
   }
   if (self->running) Py_RETURN_NONE;
   self->stop = 0;
+  if (self->in_listener) {
+    rcl_ret_t ret;
+    Py_BEGIN_ALLOW_THREADS   /* samples already waiting are handled in this call */
+    if (self->notified)
+      IGNORE(rcl_subscription_set_on_new_message_callback(&self->sub, NULL, NULL));
+    ret = rcl_subscription_set_on_new_message_callback(&self->sub, on_new_message_listener,
+                                                       self);
+    Py_END_ALLOW_THREADS
+    if (ret != RCL_RET_OK) return rcl_error("rcl_subscription_set_on_new_message_callback");
+    self->notified = 1;
+    self->running = 1;
+    Py_RETURN_NONE;
+  }
   if (pthread_create(&self->thread, NULL, run, self) != 0) {
     PyErr_SetString(PyExc_RuntimeError, "cannot start the sample thread");
     return NULL;
@@ -409,6 +469,18 @@ static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)
 
 static void stop_thread(SampleLoop *self) {
   if (!self->running) return;
+  if (self->in_listener) {
+    /* A callback in progress may wait for the GIL: give it up while it finishes. */
+    Py_BEGIN_ALLOW_THREADS
+    pthread_mutex_lock(&self->mutex);
+    self->stop = 1;
+    pthread_mutex_unlock(&self->mutex);
+    IGNORE(rcl_subscription_set_on_new_message_callback(&self->sub, NULL, NULL));
+    Py_END_ALLOW_THREADS
+    self->notified = 0;
+    self->running = 0;
+    return;
+  }
   pthread_mutex_lock(&self->mutex);
   self->stop = 1;
   pthread_cond_signal(&self->cond);

@@ -7,8 +7,9 @@ this node's SOC level and the prognoser's RUL warning) and `/diagnostics`. All t
 `bhm_nodes.core.tracker.SocTracker`, as in the offline tools.
 
 The samples and their two outputs go through `sample_path`: `rcl` (the default) is the C
-extension `bhm_nodes.ros._sample_loop`, a thread on this node's rcl handle that takes each
-BatteryState and publishes the outputs in C and calls `on_sample` for the numbers; `rclpy` is an
+extension `bhm_nodes.ros._sample_loop` on this node's rcl handle, which takes each BatteryState
+and publishes the outputs in C (on the middleware's receiving thread) and calls `on_sample` for
+the numbers; `rclpy` is an
 rclpy subscription and publishers (half a millisecond more CPU per sample). Both run the same
 `process` on every sample, and rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 """
@@ -126,11 +127,22 @@ class EstimatorNode(Node):
         def qos(profile: Any) -> tuple[int, int, int, int]:
             return (int(profile.history), int(profile.depth), int(profile.reliability),
                     int(profile.durability))
-        loop = SampleLoop(
-            self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc',
-            'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), self.battery_id,
-            self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
-        loop.start()
+        def make(dispatch: str) -> Any:
+            return SampleLoop(
+                self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc',
+                'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), self.battery_id,
+                self.tracker.model.name, self.estimator_name,
+                list(self.tracker.model.state_names), dispatch=dispatch)
+        # On the middleware's receiving thread (about 10 % less CPU per sample than waking a
+        # thread of our own), where the rmw offers a new-message callback; else a thread.
+        loop = make('listener')
+        try:
+            loop.start()
+        except RuntimeError as err:
+            loop.close()
+            self.get_logger().info(f'sample loop on a thread of its own ({err})')
+            loop = make('thread')
+            loop.start()
         return loop
 
     def destroy_node(self) -> None:

@@ -1,4 +1,5 @@
-"""The C sample loop (`bhm_nodes.ros._sample_loop`) in this process, on an rclpy node.
+"""The C sample loop (`bhm_nodes.ros._sample_loop`) in this process, on an rclpy node, with
+either dispatch (on the middleware's thread, or on a thread of the loop's own).
 
 A callback that raises, returns something malformed or None must cost that sample only: the
 loop counts it, publishes nothing for it and goes on with the next.
@@ -75,7 +76,8 @@ def answer(voltage: float) -> tuple[Any, ...]:
             f'sample at {voltage} V', (soc, 2.0, 2.0 * soc, 3.0, 2))
 
 
-def test_a_bad_callback_costs_its_sample_only(node: Node) -> None:
+@pytest.mark.parametrize('dispatch', ['listener', 'thread'])
+def test_a_bad_callback_costs_its_sample_only(node: Node, dispatch: str) -> None:
     seen: list[tuple[Any, ...]] = []
 
     def callback(*numbers: Any) -> Any:
@@ -94,7 +96,7 @@ def test_a_bad_callback_costs_its_sample_only(node: Node) -> None:
 
     loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
                                    'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
-                                   'thevenin', 'ekf', ['soc', 'up_v'])
+                                   'thevenin', 'ekf', ['soc', 'up_v'], dispatch=dispatch)
     got: dict[str, list[Any]] = {'soc': [], 'state': []}
     keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -149,3 +151,5 @@ def test_bad_arguments_are_refused(node: Node) -> None:
         _sample_loop.SampleLoop(*args[:5], (1, -1, 2, 2), *args[6:])
     with pytest.raises(RuntimeError, match='topic|rcl_subscription_init'):
         _sample_loop.SampleLoop(*args[:2], 'bad topic name!', *args[3:])
+    with pytest.raises(ValueError, match='dispatch'):
+        _sample_loop.SampleLoop(*args, dispatch='later')
