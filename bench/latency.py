@@ -5,15 +5,18 @@ Run as `PYTHONPATH=. .venv/bin/python bench/latency.py [--seconds 20] [--rate-hz
 discovery) it starts one installed `estimator` process per battery (namespaces /b1, /b2, ...,
 the default battery, `initial_soc` 0.9), a driver process (this file with `--driver`) that
 publishes `sensor_msgs/BatteryState` on `/bN/battery/state` best effort (as MAVROS does) at the
-given rate per battery, and a receiver in this process subscribed to `/bN/bhm/soc`.
+given rate per battery, and a receiver subscribed to `/bN/bhm/soc` (reliable): by default the C
+program bench/rcl_floor/receiver.c (`make bench` builds it), with `--receiver python` an rclpy
+node in this process, which costs about as much CPU per message as an estimator (a whole core
+at 4 x 400 Hz, which a 2-core machine cannot spare without slowing what is measured).
 
 The driver stamps each message with the system clock just before publishing it. The batteries
 are staggered evenly within the period, as independent drivers would be. The voltage and
 current come from the default pack's own model (a 10-20 A discharge, ROS sign: negative) with
 20 mV of noise, so the filter sees plausible data and stays consistent.
 
-The receiver takes each SocEstimate raw with its MessageInfo and reads only the header stamp
-from the CDR bytes (cheap, so the receiver takes little CPU from the estimators). Latencies:
+The receiver takes each SocEstimate serialized with its MessageInfo and reads only the header
+stamp from the CDR bytes. Latencies:
 
 - `latency_*`: DDS `source_timestamp` of the SocEstimate (set by the estimator's writer when
   it publishes) minus its `header.stamp` (the stamp of the BatteryState it answers): the
