@@ -56,7 +56,9 @@ typedef struct {
   pthread_mutex_t mutex;
   pthread_cond_t cond;
   int pending;
+  int kind;             /* KIND_SAMPLE (SampleLoop) or KIND_ESTIMATE (EstimateLoop) */
   sensor_msgs__msg__BatteryState in;
+  bhm_msgs__msg__SocEstimate estimate_in;
   sensor_msgs__msg__BatteryState state_out;
   bhm_msgs__msg__SocEstimate soc_out;
   unsigned long long n_taken, n_published, n_errors;
@@ -65,6 +67,7 @@ typedef struct {
 /* Clean-up calls whose failure leaves nothing to do but go on. */
 #define IGNORE(call) do { rcl_ret_t ignored_ = (call); (void)ignored_; } while (0)
 
+enum { KIND_SAMPLE = 0, KIND_ESTIMATE = 1 };
 enum { E_SUB = 1, E_SOC = 2, E_STATE = 4, E_GUARD = 8, E_WAIT = 16, E_MSGS = 32 };
 
 static PyObject *rcl_error(const char *what) {
@@ -101,6 +104,7 @@ static void release(SampleLoop *self) {
   if (self->entities & E_STATE) IGNORE(rcl_publisher_fini(&self->state_pub, self->node));
   if (self->entities & E_MSGS) {
     sensor_msgs__msg__BatteryState__fini(&self->in);
+    bhm_msgs__msg__SocEstimate__fini(&self->estimate_in);
     sensor_msgs__msg__BatteryState__fini(&self->state_out);
     bhm_msgs__msg__SocEstimate__fini(&self->soc_out);
   }
@@ -145,6 +149,8 @@ static void on_new_message(const void *user_data, size_t number_of_events) {
   pthread_mutex_unlock(&self->mutex);
 }
 
+static int init_waiting(SampleLoop *self);
+
 static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
   static char *kwlist[] = {"node_pointer", "callback", "input_topic", "soc_topic", "state_topic",
                            "input_qos", "output_qos", "frame_id", "model", "estimator",
@@ -183,6 +189,7 @@ static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
   Py_XSETREF(self->callback, callback);
 
   sensor_msgs__msg__BatteryState__init(&self->in);
+  bhm_msgs__msg__SocEstimate__init(&self->estimate_in);
   sensor_msgs__msg__BatteryState__init(&self->state_out);
   bhm_msgs__msg__SocEstimate__init(&self->soc_out);
   self->entities |= E_MSGS;
@@ -216,18 +223,28 @@ static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
     goto fail;
   }
   self->entities |= E_STATE;
+  if (init_waiting(self)) goto fail;
+  return 0;
+fail:
+  release(self);
+  return -1;
+}
+
+/* The stop guard condition, the wait set and the new-message callback of an initialized
+ * subscription; -1 with a Python exception set on failure. */
+static int init_waiting(SampleLoop *self) {
   self->stop_guard = rcl_get_zero_initialized_guard_condition();
   if (rcl_guard_condition_init(&self->stop_guard, self->node->context,
                                rcl_guard_condition_get_default_options()) != RCL_RET_OK) {
     rcl_error("rcl_guard_condition_init");
-    goto fail;
+    return -1;
   }
   self->entities |= E_GUARD;
   self->wait_set = rcl_get_zero_initialized_wait_set();
   if (rcl_wait_set_init(&self->wait_set, 1, 1, 0, 0, 0, 0, self->node->context,
                         rcl_get_default_allocator()) != RCL_RET_OK) {
     rcl_error("rcl_wait_set_init");
-    goto fail;
+    return -1;
   }
   self->entities |= E_WAIT;
   if (rcl_subscription_set_on_new_message_callback(&self->sub, on_new_message, self) ==
@@ -237,9 +254,6 @@ static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
     rcl_reset_error();   /* RCL_RET_UNSUPPORTED: the wait set it is */
   }
   return 0;
-fail:
-  release(self);
-  return -1;
 }
 
 /* Fill the outputs from the callback's answer; 1 = publish, 0 = nothing to publish, -1 = error
@@ -347,6 +361,62 @@ static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
   self->n_published++;
 }
 
+/* EstimateLoop: the numbers of one SocEstimate to the callback (its answer is ignored). */
+static void handle_estimate(SampleLoop *self, PyThreadState *thread_state) {
+  const bhm_msgs__msg__SocEstimate *in = &self->estimate_in;
+  PyGILState_STATE gil = PyGILState_UNLOCKED;
+  if (thread_state)
+    PyEval_RestoreThread(thread_state);
+  else
+    gil = PyGILState_Ensure();
+  PyObject *state = PyTuple_New((Py_ssize_t)in->state.size);
+  PyObject *covariance = PyTuple_New((Py_ssize_t)in->covariance.size);
+  PyObject *answer = NULL;
+  if (state && covariance) {
+    for (size_t k = 0; k < in->state.size; ++k)
+      PyTuple_SET_ITEM(state, (Py_ssize_t)k, PyFloat_FromDouble(in->state.data[k]));
+    for (size_t k = 0; k < in->covariance.size; ++k)
+      PyTuple_SET_ITEM(covariance, (Py_ssize_t)k, PyFloat_FromDouble(in->covariance.data[k]));
+    answer = PyObject_CallFunction(
+        self->callback, "iIdddddddis#OO", (int)in->header.stamp.sec,
+        (unsigned int)in->header.stamp.nanosec, in->soc, in->soc_std, in->voltage_v,
+        in->discharge_current_a, in->voltage_pred_v, in->innovation_v, in->innovation_std_v,
+        (int)in->status, in->status_message.data ? in->status_message.data : "",
+        (Py_ssize_t)in->status_message.size, state, covariance);
+  }
+  Py_XDECREF(state);
+  Py_XDECREF(covariance);
+  if (!answer) {
+    self->n_errors++;
+    PyErr_Print();
+  }
+  Py_XDECREF(answer);
+  if (thread_state)
+    (void)PyEval_SaveThread();
+  else
+    PyGILState_Release(gil);
+}
+
+/* Take and handle every message waiting (called without the GIL). */
+static void take_all(SampleLoop *self, PyThreadState *thread_state) {
+  void *message = self->kind == KIND_ESTIMATE ? (void *)&self->estimate_in : (void *)&self->in;
+  while (!self->stop) {
+    rmw_message_info_t info;
+    rcl_ret_t ret = rcl_take(&self->sub, message, &info, NULL);
+    if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
+    if (ret != RCL_RET_OK) {
+      self->n_errors++;
+      rcl_reset_error();
+      break;
+    }
+    self->n_taken++;
+    if (self->kind == KIND_ESTIMATE)
+      handle_estimate(self, thread_state);
+    else
+      handle_sample(self, thread_state);
+  }
+}
+
 /* Wait up to 200 ms for samples: 1 = there may be some, 0 = none yet, -1 = stop. */
 static int wait_for_samples(SampleLoop *self) {
   if (self->notified) {
@@ -388,19 +458,7 @@ static void *run(void *arg) {
     int ready = wait_for_samples(self);
     if (ready < 0) break;
     if (!ready) continue;
-    rcl_ret_t ret;
-    while (!self->stop) {
-      rmw_message_info_t info;
-      ret = rcl_take(&self->sub, &self->in, &info, NULL);
-      if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
-      if (ret != RCL_RET_OK) {
-        self->n_errors++;
-        rcl_reset_error();
-        break;
-      }
-      self->n_taken++;
-      handle_sample(self, thread_state);
-    }
+    take_all(self, thread_state);
   }
   PyEval_RestoreThread(thread_state);
   PyGILState_Release(gil);
@@ -423,18 +481,7 @@ static void on_new_message_listener(const void *user_data, size_t number_of_even
       (void)PyGILState_Ensure();   /* never released: the state lives as long as the thread */
       state = listener_state = PyEval_SaveThread();
     }
-    while (!self->stop) {
-      rmw_message_info_t info;
-      rcl_ret_t ret = rcl_take(&self->sub, &self->in, &info, NULL);
-      if (ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED) break;
-      if (ret != RCL_RET_OK) {
-        self->n_errors++;
-        rcl_reset_error();
-        break;
-      }
-      self->n_taken++;
-      handle_sample(self, state);
-    }
+    take_all(self, state);
   }
   pthread_mutex_unlock(&self->mutex);
 }
@@ -525,6 +572,62 @@ static void SampleLoop_dealloc(SampleLoop *self) {
   Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
+static int EstimateLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
+  static char *kwlist[] = {"node_pointer", "callback", "input_topic", "input_qos", "dispatch",
+                           NULL};
+  unsigned long long pointer;
+  PyObject *callback, *input_qos;
+  const char *input_topic, *dispatch = "thread";
+  if (self->entities || self->running) {
+    PyErr_SetString(PyExc_RuntimeError, "EstimateLoop is already initialized");
+    return -1;
+  }
+  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsO|s", kwlist, &pointer, &callback,
+                                   &input_topic, &input_qos, &dispatch))
+    return -1;
+  if (!PyCallable_Check(callback)) {
+    PyErr_SetString(PyExc_TypeError, "callback must be callable");
+    return -1;
+  }
+  if (strcmp(dispatch, "thread") != 0 && strcmp(dispatch, "listener") != 0) {
+    PyErr_Format(PyExc_ValueError, "dispatch must be 'thread' or 'listener', got '%s'", dispatch);
+    return -1;
+  }
+  rmw_qos_profile_t in_qos;
+  if (parse_qos(input_qos, &in_qos)) return -1;
+  self->node = (rcl_node_t *)(uintptr_t)pointer;
+  if (!rcl_node_is_valid(self->node)) {
+    rcl_reset_error();
+    PyErr_SetString(PyExc_ValueError, "node_pointer is not a valid rcl node");
+    return -1;
+  }
+  self->kind = KIND_ESTIMATE;
+  self->in_listener = dispatch[0] == 'l';
+  Py_INCREF(callback);
+  Py_XSETREF(self->callback, callback);
+  sensor_msgs__msg__BatteryState__init(&self->in);
+  bhm_msgs__msg__SocEstimate__init(&self->estimate_in);
+  sensor_msgs__msg__BatteryState__init(&self->state_out);
+  bhm_msgs__msg__SocEstimate__init(&self->soc_out);
+  self->entities |= E_MSGS;
+  rcl_subscription_options_t sub_options = rcl_subscription_get_default_options();
+  sub_options.qos = in_qos;
+  self->sub = rcl_get_zero_initialized_subscription();
+  if (rcl_subscription_init(&self->sub, self->node,
+                            ROSIDL_GET_MSG_TYPE_SUPPORT(bhm_msgs, msg, SocEstimate), input_topic,
+                            &sub_options) != RCL_RET_OK) {
+    rcl_error("rcl_subscription_init");
+    release(self);
+    return -1;
+  }
+  self->entities |= E_SUB;
+  if (init_waiting(self)) {
+    release(self);
+    return -1;
+  }
+  return 0;
+}
+
 static PyMethodDef SampleLoop_methods[] = {
     {"start", (PyCFunction)SampleLoop_start, METH_NOARGS, "Start the sample thread."},
     {"close", (PyCFunction)SampleLoop_close, METH_NOARGS,
@@ -545,16 +648,38 @@ static PyTypeObject SampleLoopType = {
     .tp_methods = SampleLoop_methods,
 };
 
+static PyTypeObject EstimateLoopType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "bhm_nodes.ros._sample_loop.EstimateLoop",
+    .tp_doc = PyDoc_STR("A SocEstimate subscription in C whose numbers go to a Python callable: "
+                        "EstimateLoop(node_pointer, callback, input_topic, input_qos, "
+                        "dispatch='thread'); callback(sec, nanosec, soc, soc_std, voltage_v, "
+                        "discharge_current_a, voltage_pred_v, innovation_v, innovation_std_v, "
+                        "status, status_message, state, covariance) with tuples of floats."),
+    .tp_basicsize = sizeof(SampleLoop),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = SampleLoop_new,
+    .tp_init = (initproc)EstimateLoop_init,
+    .tp_dealloc = (destructor)SampleLoop_dealloc,
+    .tp_methods = SampleLoop_methods,
+};
+
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_sample_loop",
                                     "The estimator's per-sample path through rcl.", -1, NULL};
 
 PyMODINIT_FUNC PyInit__sample_loop(void) {
-  if (PyType_Ready(&SampleLoopType) < 0) return NULL;
+  if (PyType_Ready(&SampleLoopType) < 0 || PyType_Ready(&EstimateLoopType) < 0) return NULL;
   PyObject *m = PyModule_Create(&module);
   if (!m) return NULL;
   Py_INCREF(&SampleLoopType);
   if (PyModule_AddObject(m, "SampleLoop", (PyObject *)&SampleLoopType) < 0) {
     Py_DECREF(&SampleLoopType);
+    Py_DECREF(m);
+    return NULL;
+  }
+  Py_INCREF(&EstimateLoopType);
+  if (PyModule_AddObject(m, "EstimateLoop", (PyObject *)&EstimateLoopType) < 0) {
+    Py_DECREF(&EstimateLoopType);
     Py_DECREF(m);
     return NULL;
   }

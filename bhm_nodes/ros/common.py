@@ -144,6 +144,39 @@ EXECUTOR_PARAM = Param(
     'about half the CPU per message, for high sample rates)')
 
 
+SAMPLE_PATHS = ('rcl', 'rclpy')
+SAMPLE_PATH_PARAM = Param(
+    'sample_path', 'rcl', "how the per-sample messages come in: rcl (the C extension "
+    "bhm_nodes.ros._sample_loop on this node's rcl handle, for high rates) or rclpy (an rclpy "
+    'subscription)')
+
+
+def check_sample_path(name: str) -> str:
+    """Return `name` if it is one of SAMPLE_PATHS, else raise ConfigError."""
+    if name not in SAMPLE_PATHS:
+        msg = f"parameter 'sample_path' must be one of {SAMPLE_PATHS}, got {name!r}"
+        raise ConfigError(msg)
+    return name
+
+
+def load_sample_loop() -> Any:
+    """The C extension `bhm_nodes.ros._sample_loop`; ConfigError if it cannot be loaded."""
+    try:
+        from bhm_nodes.ros import _sample_loop
+    except ImportError as err:
+        msg = (f"sample_path 'rcl' needs the C extension bhm_nodes.ros._sample_loop, which "
+               f"cannot be loaded ({err}); reinstall with 'make setup', or set "
+               f"sample_path:=rclpy")
+        raise ConfigError(msg) from err
+    return _sample_loop
+
+
+def qos_numbers(profile: QoSProfile) -> tuple[int, int, int, int]:
+    """`(history, depth, reliability, durability)` of a profile, as the C extension takes it."""
+    return (int(profile.history), int(profile.depth), int(profile.reliability),
+            int(profile.durability))
+
+
 def check_executor(name: str) -> str:
     """Return `name` if it is an executor of EXECUTORS, else raise ConfigError."""
     if name not in EXECUTORS:

@@ -124,18 +124,32 @@ def _doubles(values: Any) -> array.array[float]:
 
 def soc_estimate_from_msg(msg: SocEstimateMsg) -> SocEstimate:
     """Core estimate from a `bhm_msgs/SocEstimate` (as the prognoser receives it)."""
-    n = len(msg.state)
-    cov = np.asarray(msg.covariance, dtype=float)
+    stamp = msg.header.stamp
+    return soc_estimate_from_numbers(
+        stamp.sec, stamp.nanosec, msg.soc, msg.soc_std, msg.voltage_v, msg.discharge_current_a,
+        msg.voltage_pred_v, msg.innovation_v, msg.innovation_std_v, msg.status,
+        msg.status_message, msg.state, msg.covariance)
+
+
+def soc_estimate_from_numbers(sec: int, nanosec: int, soc: float, soc_std: float,
+                              voltage_v: float, discharge_current_a: float,
+                              voltage_pred_v: float, innovation_v: float,
+                              innovation_std_v: float, status: int, status_message: str,
+                              state: Any, covariance: Any) -> SocEstimate:
+    """Core estimate from the fields of a `bhm_msgs/SocEstimate` (the prognoser's C intake
+    passes them so); ValueError if the covariance does not fit the state."""
+    n = len(state)
+    cov = np.asarray(covariance, dtype=float)
     if n == 0 or cov.size != n * n:
         text = f'SocEstimate has {n} states and {cov.size} covariance values (expected n and n^2)'
         raise ValueError(text)
     return SocEstimate(
-        t_s=time_to_s(msg.header.stamp), soc=float(msg.soc), soc_std=float(msg.soc_std),
-        state=np.asarray(msg.state, dtype=float), covariance=cov.reshape(n, n),
-        voltage_v=float(msg.voltage_v), current_a=float(msg.discharge_current_a),
-        voltage_pred_v=float(msg.voltage_pred_v), innovation_v=float(msg.innovation_v),
-        innovation_std_v=float(msg.innovation_std_v), status=int(msg.status),
-        status_message=str(msg.status_message))
+        t_s=float(sec) + 1e-9 * float(nanosec), soc=float(soc), soc_std=float(soc_std),
+        state=np.asarray(state, dtype=float), covariance=cov.reshape(n, n),
+        voltage_v=float(voltage_v), current_a=float(discharge_current_a),
+        voltage_pred_v=float(voltage_pred_v), innovation_v=float(innovation_v),
+        innovation_std_v=float(innovation_std_v), status=int(status),
+        status_message=str(status_message))
 
 
 def power_supply_health(warning_level: int, source_health: int) -> int:

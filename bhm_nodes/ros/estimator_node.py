@@ -31,11 +31,11 @@ from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.tracker import (STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample, Skipped,
                                     SocEstimate, SocTracker, TrackerConfig)
 from bhm_nodes.ros import conversions as conv
-from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SENSOR_QOS,
-                                  SOC_WARNING_PARAMS, ConfigError, Param, Throttle,
-                                  battery_from_param, check_executor, declare, run_node)
+from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMPLE_PATH_PARAM,
+                                  SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param, Throttle,
+                                  battery_from_param, check_executor, check_sample_path,
+                                  declare, load_sample_loop, qos_numbers, run_node)
 
-SAMPLE_PATHS = ('rcl', 'rclpy')
 PARAMS = (
     Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
     Param('estimator', 'ekf', f'estimation method, one of {", ".join(ESTIMATOR_NAMES)}'),
@@ -48,8 +48,7 @@ PARAMS = (
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
     *SOC_WARNING_PARAMS,
     EXECUTOR_PARAM,
-    Param('sample_path', 'rcl', "how samples come in and estimates go out: rcl (a thread in C "
-          "on this node's rcl handle, for high rates) or rclpy (an rclpy subscription)"),
+    SAMPLE_PATH_PARAM,
     Param('eod_timeout_s', 60.0, "the prognoser's last warning counts for this long without a "
           'new bhm/eod (s, wall time)', 0.1, 86400.0),
 )
@@ -65,10 +64,7 @@ class EstimatorNode(Node):
             msg = f"parameter 'estimator' must be one of {ESTIMATOR_NAMES}, got {p['estimator']!r}"
             raise ConfigError(msg)
         check_executor(p['executor'])
-        if p['sample_path'] not in SAMPLE_PATHS:
-            msg = (f"parameter 'sample_path' must be one of {SAMPLE_PATHS}, "
-                   f"got {p['sample_path']!r}")
-            raise ConfigError(msg)
+        check_sample_path(p['sample_path'])
         self.battery = battery_from_param(p['battery_file'])
         initial = None if p['initial_soc'] < 0 else p['initial_soc']
         self.tracker = SocTracker(self.battery, TrackerConfig(
@@ -116,21 +112,13 @@ class EstimatorNode(Node):
 
     def _start_sample_loop(self) -> Any:
         """The C sample path on this node's rcl handle, started (see the module docstring)."""
-        try:
-            from bhm_nodes.ros._sample_loop import SampleLoop
-        except ImportError as err:
-            msg = (f"sample_path 'rcl' needs the C extension bhm_nodes.ros._sample_loop, which "
-                   f"cannot be loaded ({err}); reinstall with 'make setup', or set "
-                   f"sample_path:=rclpy")
-            raise ConfigError(msg) from err
+        sample_loop = load_sample_loop().SampleLoop
 
-        def qos(profile: Any) -> tuple[int, int, int, int]:
-            return (int(profile.history), int(profile.depth), int(profile.reliability),
-                    int(profile.durability))
         def make(dispatch: str) -> Any:
-            return SampleLoop(
+            return sample_loop(
                 self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc',
-                'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), self.battery_id,
+                'bhm/battery_state', qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS),
+                self.battery_id,
                 self.tracker.model.name, self.estimator_name,
                 list(self.tracker.model.state_names), dispatch=dispatch)
         # On the middleware's receiving thread (about 10 % less CPU per sample than waking a

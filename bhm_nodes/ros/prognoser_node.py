@@ -3,11 +3,18 @@
 Subscribes `bhm/soc` (bhm_msgs/SocEstimate); publishes `bhm/eod` (bhm_msgs/EodPrediction), one
 message per configured method every `period_s` of stamp time, and `/diagnostics`. All the work
 is `bhm_nodes.core.prognostics.Prognoser`, as in the offline tools.
+
+`sample_path` says how the estimates come in: `rcl` (the default), the C extension's
+`EstimateLoop` on this node's rcl handle, which takes each SocEstimate in C on a thread of its
+own and passes its fields to `on_estimate` (an estimator at 400 Hz costs this node a few percent
+of a core instead of half of one through rclpy); `rclpy`, an rclpy subscription (`on_soc`).
+Both run the same `process` on every estimate.
 """
 from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -18,11 +25,13 @@ from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prediction import EodDistribution
 from bhm_nodes.core.prognostics import METHOD_NAMES, EodPrediction, Prognoser, PrognoserConfig
-from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN
+from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN, SocEstimate
 from bhm_nodes.ros import conversions as conv
-from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, WARNING_PARAMS, Param,
-                                  Throttle, warnings_from_params,
-                                  battery_from_param, declare, run_node)
+from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, SAMPLE_PATH_PARAM,
+                                  WARNING_PARAMS, Param, Throttle, battery_from_param,
+                                  check_sample_path, declare, load_sample_loop, qos_numbers,
+                                  run_node,
+                                  warnings_from_params)
 
 PARAMS = (
     Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
@@ -46,6 +55,7 @@ PARAMS = (
     Param('battery_id', '', "battery id for frame_id and diagnostics; '' = the namespace"),
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
     *WARNING_PARAMS,
+    SAMPLE_PATH_PARAM,
 )
 
 
@@ -55,6 +65,7 @@ class PrognoserNode(Node):
     def __init__(self) -> None:
         super().__init__('prognoser')
         p = declare(self, PARAMS)
+        check_sample_path(p['sample_path'])
         self.battery = battery_from_param(p['battery_file'])
         plan = load_flight_plan(p['flight_plan']) if p['flight_plan'] else None
         try:
@@ -75,23 +86,61 @@ class PrognoserNode(Node):
         self.battery_id = p['battery_id'] or self.get_namespace().strip('/') or 'battery'
         self.eod_pub = self.create_publisher(EodPredictionMsg, 'bhm/eod', OUTPUT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', INTERNAL_QOS)
-        self.create_subscription(SocEstimateMsg, 'bhm/soc', self.on_soc, INTERNAL_QOS)
         self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
         self.error_throttle = Throttle(5.0)
         self.n_predictions = 0
         self.last_error = ''
         self.last: EodPrediction | EodDistribution | None = None
         self.last_wall = math.nan
+        # Last: estimates may arrive (on another thread, for rcl) as soon as this is made.
+        self.estimate_loop: Any = None
+        if p['sample_path'] == 'rcl':
+            # A thread of its own, not the middleware's: a prediction takes tens of ms.
+            self.estimate_loop = load_sample_loop().EstimateLoop(
+                self.handle.pointer, self.on_estimate, 'bhm/soc', qos_numbers(INTERNAL_QOS),
+                dispatch='thread')
+            self.estimate_loop.start()
+        else:
+            self.create_subscription(SocEstimateMsg, 'bhm/soc', self.on_soc, INTERNAL_QOS)
         self.get_logger().info(
             f'battery {self.battery.name!r}: methods {", ".join(self.config.methods)}, every '
             f'{self.config.period_s:g} s, cut-off {self.prognoser.v_eod_v:g} V, SOC floor '
             f'{self.prognoser.soc_floor:g}, future load '
             f'{"plan " + repr(plan.name) if plan else "from the recent mean power"}')
 
+    def destroy_node(self) -> None:
+        """Stop the C intake (its subscription lives on this node's handle), then the node."""
+        if self.estimate_loop is not None:
+            self.estimate_loop.close()
+            self.estimate_loop = None
+        super().destroy_node()
+
     def on_soc(self, msg: SocEstimateMsg) -> None:
-        """One estimate in; the predictions due at its stamp out."""
+        """sample_path rclpy: one estimate message in."""
         try:
             estimate = conv.soc_estimate_from_msg(msg)
+        except Exception as err:  # a callback must never kill the spin loop
+            self._error('estimate dropped', err)
+            return
+        self.process(estimate)
+
+    def on_estimate(self, *fields: Any) -> None:
+        """sample_path rcl: the fields of one SocEstimate in (see `_sample_loop.EstimateLoop`)."""
+        try:
+            estimate = conv.soc_estimate_from_numbers(*fields)
+        except Exception as err:  # a callback must never kill the intake thread
+            self._error('estimate dropped', err)
+            return
+        self.process(estimate)
+
+    def _error(self, what: str, err: Exception) -> None:
+        self.last_error = f'{type(err).__name__}: {err}'
+        if self.error_throttle.ready():
+            self.get_logger().error(f'{what} after an error: {self.last_error}')
+
+    def process(self, estimate: SocEstimate) -> None:
+        """One estimate in; the predictions due at its stamp out (both sample paths)."""
+        try:
             self.warnings.update_soc(estimate.soc)
             predictions = self.prognoser.update(estimate)
             for pred in predictions:   # the first method's RUL drives the warning
@@ -105,9 +154,7 @@ class PrognoserNode(Node):
                     warning_message=self.warnings.message))
                 self.n_predictions += 1
         except Exception as err:  # a callback must never kill the spin loop
-            self.last_error = f'{type(err).__name__}: {err}'
-            if self.error_throttle.ready():
-                self.get_logger().error(f'estimate dropped after an error: {self.last_error}')
+            self._error('estimate dropped', err)
 
     def publish_diagnostics(self) -> None:
         """One status for this battery: RUL level and whether predictions flow."""

@@ -108,6 +108,8 @@ def test_replay_of_a_corrupt_bag(ros_env: dict[str, str], tmp_path: Path, damage
     ('estimator', 'executor:=fast', "parameter 'executor' must be one of"),
     ('prognoser', 'period_s:=0.0', 'out of range'),
     ('prognoser', 'methods:=[oracle]', 'unknown prognostic methods'),
+    ('estimator', 'sample_path:=zero_copy', "parameter 'sample_path' must be one of"),
+    ('prognoser', 'sample_path:=zero_copy', "parameter 'sample_path' must be one of"),
     ('sensor_replay', 'rate:=20', 'must be of type float'),
     ('sensor_replay', 'file:=/no/such.bag', 'does not exist'),
 ])

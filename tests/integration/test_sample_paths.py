@@ -1,14 +1,17 @@
-"""The estimator's two sample paths (`sample_path` rcl, the C loop, and rclpy) publish the same.
+"""The two sample paths (`sample_path` rcl, the C loops, and rclpy) of the estimator and of the
+prognoser publish the same.
 
 Two estimator processes, one per path, get the same BatteryState samples (a slice of the
 shipped flight with a NaN, a stamp going backwards and a wrong-unit voltage among them, from a
 reliable publisher that keeps them all) and must answer every good sample with the same
 SocEstimate and the same output BatteryState, field for field: both run one `process` per
-sample, only the message handling differs.
+sample, only the message handling differs. Likewise two prognosers fed the same estimates (a
+malformed one among them) publish the same predictions.
 """
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 from bhm_msgs.msg import SocEstimate
@@ -16,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.tracker import Sample
+from bhm_nodes.core.tracker import SocEstimate as SocEstimateCore
 from bhm_nodes.io import read_recording
 from bhm_nodes.paths import sample_bag
 from bhm_nodes.ros import conversions as conv
@@ -92,3 +96,56 @@ def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe)
             BatteryState.POWER_SUPPLY_HEALTH_GOOD
     # The estimates answer the samples' stamps exactly.
     assert [m.header.stamp for m in soc['rcl']] == [conv.s_to_time(s.t_s) for s in good]
+
+
+def estimates() -> list[Any]:
+    """SocEstimate messages of the sample flight's first 600 samples, from the offline tracker."""
+    from bhm_nodes.core.battery import load_battery
+    from bhm_nodes.core.tracker import SocTracker, TrackerConfig
+    from bhm_nodes.paths import packaged_battery_file
+
+    battery = load_battery(packaged_battery_file())
+    tracker = SocTracker(battery, TrackerConfig(estimator='ekf'))
+    out = []
+    for sample in samples()[:600]:
+        result = tracker.update(sample)
+        if isinstance(result, SocEstimateCore):
+            out.append(conv.soc_estimate_msg(
+                result, frame_id='b1', capacity_ah=battery.capacity_ah, model='thevenin',
+                estimator='ekf', state_names=tracker.model.state_names))
+    return out
+
+
+def test_the_prognosers_sample_paths_predict_the_same(graph: Graph, probe: Probe) -> None:
+    from bhm_msgs.msg import EodPrediction
+
+    for path in PATHS:
+        probe.subscribe(f'/{path}/bhm/eod', EodPrediction)
+        graph.start(f'prognoser_{path}', 'prognoser', {'sample_path': path, 'period_s': 5.0},
+                    namespace=f'/{path}')
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pubs = [probe.node.create_publisher(SocEstimate, f'/{path}/bhm/soc', qos) for path in PATHS]
+    probe.wait_for_publishers({f'/{p}/bhm/eod': 1 for p in PATHS})
+    assert probe.wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 20.0)
+    sent = estimates()
+    broken = SocEstimate()   # a covariance that does not fit the state: refused, no crash
+    broken.header.stamp = sent[10].header.stamp
+    broken.state, broken.covariance = [0.5, 0.0], [1.0]
+    for k, msg in enumerate(sent):
+        for pub in pubs:
+            pub.publish(msg)
+            if k == 10:
+                pub.publish(broken)
+    span = conv.time_to_s(sent[-1].header.stamp) - conv.time_to_s(sent[0].header.stamp)
+    n_expected = 3 * int(span // 5.0)   # three methods every 5 s of stamps
+    assert n_expected >= 9
+    assert probe.wait_for(lambda: all(len(probe.get(f'/{p}/bhm/eod')) >= n_expected
+                                      for p in PATHS), 90.0), \
+        {p: len(probe.get(f'/{p}/bhm/eod')) for p in PATHS}
+    time.sleep(0.5)
+    eod = {p: probe.get(f'/{p}/bhm/eod') for p in PATHS}
+    assert len(eod['rcl']) == len(eod['rclpy'])
+    for a, b in zip(eod['rcl'], eod['rclpy']):
+        assert differing_fields(a, b) == ['header'] and a.header.stamp == b.header.stamp
+        assert (a.header.frame_id, b.header.frame_id) == ('rcl', 'rclpy')

@@ -153,3 +153,37 @@ def test_bad_arguments_are_refused(node: Node) -> None:
         _sample_loop.SampleLoop(*args[:2], 'bad topic name!', *args[3:])
     with pytest.raises(ValueError, match='dispatch'):
         _sample_loop.SampleLoop(*args, dispatch='later')
+
+
+def test_the_estimate_loop_passes_the_fields_and_survives_a_bad_callback(node: Node) -> None:
+    seen: list[tuple[Any, ...]] = []
+
+    def callback(*fields: Any) -> None:
+        seen.append(fields)
+        if len(seen) == 2:
+            raise ValueError('a bug in the prognoser')
+
+    loop = _sample_loop.EstimateLoop(node.handle.pointer, callback, 'bhm/soc',
+                                     qos(OUTPUT_QOS))
+    keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub = node.create_publisher(SocEstimate, '/t1/bhm/soc', keep)
+    loop.start()
+    try:
+        assert wait_for(lambda: pub.get_subscription_count() >= 1)
+        for k in range(3):
+            msg = SocEstimate()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 50 + k, 7
+            msg.soc, msg.soc_std, msg.voltage_v, msg.discharge_current_a = 0.8 - k / 10, 0.01, \
+                23.0, 12.0
+            msg.voltage_pred_v, msg.innovation_v, msg.innovation_std_v = 23.1, -0.1, 0.02
+            msg.status, msg.status_message = 1, 'gap of 6.0 s'
+            msg.state, msg.covariance = [0.8 - k / 10, 0.2], [1e-4, 0.0, 0.0, 2e-4]
+            pub.publish(msg)
+        assert wait_for(lambda: loop.counts()['taken'] == 3)
+    finally:
+        loop.close()
+    assert loop.counts() == {'taken': 3, 'published': 0, 'errors': 1}
+    assert seen[0] == (50, 7, 0.8, 0.01, 23.0, 12.0, 23.1, -0.1, 0.02, 1, 'gap of 6.0 s',
+                       (0.8, 0.2), (1e-4, 0.0, 0.0, 2e-4))
+    assert [f[0] for f in seen] == [50, 51, 52]
