@@ -12,4 +12,5 @@
     soc_critical: 0.15
     soc_hysteresis: 0.02
     eod_timeout_s: 60.0           # the prognoser's warning counts this long (wall time)
-    executor: single_threaded     # or events: rclpy's C++ EventsExecutor, half the CPU per sample
+    sample_path: rcl              # rcl: samples in, estimates out through the C extension; or rclpy
+    executor: single_threaded     # or events: rclpy's C++ EventsExecutor (for sample_path rclpy)

@@ -26,3 +26,4 @@
     rul_critical_s: 60.0
     rul_hysteresis_s: 10.0
     rul_statistic: lower          # lower (bound) | mean
+    sample_path: rcl              # rcl: bhm/soc taken through the C extension; or rclpy

@@ -22,6 +22,14 @@
  * order, state/covariance float64 buffers, and state_fields (percentage, capacity, charge,
  * design_capacity, power_supply_health) of the output BatteryState (the input otherwise).
  * An exception in the callback or a malformed return is printed and counted, never fatal.
+ *
+ * `EstimateLoop(node_pointer, callback, input_topic, input_qos, dispatch='thread')` is the same
+ * machinery for the prognoser's input: it takes each SocEstimate and calls `callback(sec,
+ * nanosec, soc, soc_std, voltage_v, discharge_current_a, voltage_pred_v, innovation_v,
+ * innovation_std_v, status, status_message, state, covariance)` (tuples of floats), publishing
+ * nothing. `dispatch`: 'thread' (a thread of the loop's own, woken by the rmw's new-message
+ * callback) or 'listener' (the samples handled inside that callback, on the middleware's
+ * receiving thread: no second thread to wake, for short callbacks).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
