@@ -353,7 +353,13 @@ def _ms(values: Any, q: float) -> float:
     return float(np.percentile(values, q)) * 1e-6
 
 
-def run_bench(args: argparse.Namespace) -> int:
+def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
+              prefix: str = '') -> int:
+    """Run the bench and print its figures, each name after `prefix` (also kept in `figures`
+    if given); 0 if it ran."""
+
+    def emit(line: str) -> None:
+        print(prefix + line)
     tmp = Path(tempfile.mkdtemp(prefix='bhm-latency-'))
     domain = 150 + os.getpid() % 80
     os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_HOME': str(tmp / 'ros_home'),
@@ -372,7 +378,7 @@ def run_bench(args: argparse.Namespace) -> int:
         if args.receiver == 'c':
             command = REPO / 'build' / 'rcl_floor' / 'receiver.sh'
             if not command.exists():
-                print(f'error: {command} not built: run `make bench`, or use --receiver python',
+                emit(f'error: {command} not built: run `make bench`, or use --receiver python',
                       file=sys.stderr)
                 return 1
             receiver = CReceiver(args.batteries, command, tmp, env)
@@ -393,7 +399,7 @@ def run_bench(args: argparse.Namespace) -> int:
             estimators.append(proc)
         if not receiver.wait_for_publishers(30.0):
             dead = [f'b{k + 1}' for k, p in enumerate(estimators) if p.poll() is not None]
-            print(f'error: estimators not discovered within 30 s (exited: {dead}); logs in {tmp}',
+            emit(f'error: estimators not discovered within 30 s (exited: {dead}); logs in {tmp}',
                   file=sys.stderr)
             return 1
         load_avg = Path('/proc/loadavg').read_text().split()[:3]
@@ -431,38 +437,41 @@ def run_bench(args: argparse.Namespace) -> int:
         recv = allrows[:, 2] - allrows[:, 0]
         cb = allrows[:, 3] - allrows[:, 0]
         cpu = [pct[p] for p in watched['estimators']]
-        print(f'batteries: {args.batteries}')
-        print(f'rate_hz: {args.rate_hz:g}')
-        print(f'estimator: {args.estimator}')
-        print(f'sample_path: {args.sample_path}')
-        print(f'executor: {args.executor}')
-        print(f'seconds: {args.seconds:g}')
-        print(f'load_average_at_start: {" ".join(load_avg)}')
-        print(f'samples: {samples}')
-        print(f'estimates: {allrows.shape[0]}')
-        print(f'estimates_per_sample: {allrows.shape[0] / max(samples, 1):.4f}')
-        print(f'latency_p50_ms: {_ms(lat, 50):.3f}')
-        print(f'latency_p99_ms: {_ms(lat, 99):.3f}')
-        print(f'latency_max_ms: {lat.max() * 1e-6:.3f}')
-        print(f'receive_latency_p50_ms: {_ms(recv, 50):.3f}')
-        print(f'receive_latency_p99_ms: {_ms(recv, 99):.3f}')
-        print(f'receive_latency_max_ms: {recv.max() * 1e-6:.3f}')
-        print(f'callback_latency_p99_ms: {_ms(cb, 99):.3f}')
-        print('latency_p99_ms_per_battery: '
+        emit(f'batteries: {args.batteries}')
+        emit(f'rate_hz: {args.rate_hz:g}')
+        emit(f'estimator: {args.estimator}')
+        emit(f'sample_path: {args.sample_path}')
+        emit(f'executor: {args.executor}')
+        emit(f'seconds: {args.seconds:g}')
+        emit(f'load_average_at_start: {" ".join(load_avg)}')
+        emit(f'samples: {samples}')
+        emit(f'estimates: {allrows.shape[0]}')
+        emit(f'estimates_per_sample: {allrows.shape[0] / max(samples, 1):.4f}')
+        emit(f'latency_p50_ms: {_ms(lat, 50):.3f}')
+        emit(f'latency_p99_ms: {_ms(lat, 99):.3f}')
+        emit(f'latency_max_ms: {lat.max() * 1e-6:.3f}')
+        emit(f'receive_latency_p50_ms: {_ms(recv, 50):.3f}')
+        emit(f'receive_latency_p99_ms: {_ms(recv, 99):.3f}')
+        emit(f'receive_latency_max_ms: {recv.max() * 1e-6:.3f}')
+        emit(f'callback_latency_p99_ms: {_ms(cb, 99):.3f}')
+        emit('latency_p99_ms_per_battery: '
               + ' '.join(f'{_ms(r[:, 1] - r[:, 0], 99):.3f}' if len(r) else 'nan'
                          for r in rows))
-        print(f'cpu_per_battery_pct: {np.mean(cpu):.1f}')
-        print(f'cpu_per_battery_max_pct: {np.max(cpu):.1f}')
+        emit(f'cpu_per_battery_pct: {np.mean(cpu):.1f}')
+        if figures is not None:
+            figures.update(cpu_per_battery_pct=float(np.mean(cpu)),
+                           latency_p99_ms=_ms(lat, 99))
+        emit(f'cpu_per_battery_max_pct: {np.max(cpu):.1f}')
         # When the estimators cannot keep up, their CPU share is whatever the machine gives
         # them; the CPU per estimate they produced is then the figure that compares runs.
         ticks = sum(end[p] - start[p] for p in watched['estimators'])
-        print(f'cpu_us_per_estimate: {ticks / _CLK_TCK / allrows.shape[0] * 1e6:.0f}')
-        print(f'driver_cpu_pct: {pct[driver.pid]:.1f}')
-        print(f'receiver: {args.receiver}')
-        print(f'receiver_cpu_pct: {pct[receiver_pid]:.1f}')
-        print(f'driver_late_p99_ms: {done["late_p99_ms"]:.3f}')
+        emit(f'cpu_us_per_estimate: {ticks / _CLK_TCK / allrows.shape[0] * 1e6:.0f}')
+        emit(f'driver_cpu_pct: {pct[driver.pid]:.1f}')
+        emit(f'receiver: {args.receiver}')
+        emit(f'receiver_cpu_pct: {pct[receiver_pid]:.1f}')
+        emit(f'driver_late_p99_ms: {done["late_p99_ms"]:.3f}')
         met = _ms(lat, 99) <= TARGET_P99_MS and np.mean(cpu) <= TARGET_CPU_PCT
-        print(f'targets_met: {"yes" if met else "no"} '
+        emit(f'targets_met: {"yes" if met else "no"} '
               f'(p99 <= {TARGET_P99_MS:g} ms, <= {TARGET_CPU_PCT:g} % of a core per battery)')
         ok = True
         return 0
@@ -474,6 +483,25 @@ def run_bench(args: argparse.Namespace) -> int:
             shutil.rmtree(tmp, ignore_errors=True)
         else:
             print(f'logs kept in {tmp}', file=sys.stderr)
+
+
+def run_with_floor(args: argparse.Namespace) -> int:
+    """The bench with bench/rcl_floor/echo.c in place of the estimator, then as asked, and the
+    ratio of their CPU: this machine's speed drifts by tens of percent within an hour, the ratio
+    much less."""
+    floor_command = REPO / 'build' / 'rcl_floor' / 'run.sh'
+    if not floor_command.exists():
+        print(f'error: {floor_command} not built: run `make bench`', file=sys.stderr)
+        return 1
+    floor: dict[str, float] = {}
+    ours: dict[str, float] = {}
+    code = run_bench(argparse.Namespace(**{**vars(args), 'node_command': str(floor_command)}),
+                     floor, prefix='rcl_floor_')
+    code = code or run_bench(args, ours)
+    if code == 0:
+        print('cpu_per_battery_vs_rcl_floor: '
+              f'{ours["cpu_per_battery_pct"] / floor["cpu_per_battery_pct"]:.2f}')
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -497,6 +525,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--callback', action='store_true',
                         help="time only the estimator's callback, in-process, over --seconds of "
                         'samples (no DDS input)')
+    parser.add_argument('--compare-floor', action='store_true',
+                        help='run the C floor (bench/rcl_floor/echo.c) first and print the '
+                        'ratio of the CPU per battery (make bench does)')
     parser.add_argument('--driver', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.driver:
@@ -504,7 +535,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.callback:
         return run_callback(args)
     try:
-        return run_bench(args)
+        if not args.compare_floor:
+            return run_bench(args)
+        return run_with_floor(args)
     except KeyboardInterrupt:
         return 130
 
