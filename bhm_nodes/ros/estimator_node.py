@@ -9,9 +9,9 @@ this node's SOC level and the prognoser's RUL warning) and `/diagnostics`. All t
 The samples and their two outputs go through `sample_path`: `rcl` (the default) is the C
 extension `bhm_nodes.ros._sample_loop` on this node's rcl handle, which takes each BatteryState
 and publishes the outputs in C (on the middleware's receiving thread) and calls `on_sample` for
-the numbers; `rclpy` is an
-rclpy subscription and publishers (half a millisecond more CPU per sample). Both run the same
-`process` on every sample, and rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
+the numbers; `rclpy` is an rclpy subscription and publishers (half a millisecond more CPU per
+sample). Both run the same `process` on every sample, and rclpy keeps the rest (parameters,
+timers, bhm/eod, diagnostics).
 """
 from __future__ import annotations
 
@@ -118,8 +118,7 @@ class EstimatorNode(Node):
             return sample_loop(
                 self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc',
                 'bhm/battery_state', qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS),
-                self.battery_id,
-                self.tracker.model.name, self.estimator_name,
+                self.battery_id, self.tracker.model.name, self.estimator_name,
                 list(self.tracker.model.state_names), dispatch=dispatch)
         # On the middleware's receiving thread (about 10 % less CPU per sample than waking a
         # thread of our own), where the rmw offers a new-message callback; else a thread.
