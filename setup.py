@@ -16,27 +16,40 @@ PACKAGE = 'bhm_nodes'
 
 
 def ros_prefixes() -> list[Path]:
-    """The ROS install prefixes to compile against, in order, each once."""
+    """The ROS install prefixes to compile against, in order, each once: those of
+    AMENT_PREFIX_PATH, and this Python's prefix when it is one (it has an ament index: the
+    project venv, where the wheels and `make setup`'s bhm_msgs install)."""
     names = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    candidates = [Path(n) for n in names]
+    if (Path(sys.prefix) / 'share' / 'ament_index').is_dir():
+        candidates.append(Path(sys.prefix))
     out: list[Path] = []
-    for prefix in [*map(Path, names), Path(sys.prefix)]:
+    for prefix in candidates:
         if (prefix / 'include').is_dir() and prefix.resolve() not in out:
             out.append(prefix.resolve())
     return out
 
 
+def ros_include_dirs(prefix: Path) -> list[str]:
+    """The header directories of a ROS prefix: include/<package> holding <package>/ (ROS 2's
+    layout), never the prefix's other directories (under /usr, those of the kernel and libc)."""
+    return [str(d) for d in sorted((prefix / 'include').iterdir())
+            if d.is_dir() and (d / d.name).is_dir()]
+
+
 def sample_loop_extension() -> Extension:
     prefixes = ros_prefixes()
-    # ROS 2 installs each package's headers in include/<package>/<package>/...
-    includes = [str(d) for p in prefixes for d in sorted((p / 'include').iterdir()) if d.is_dir()]
+    includes = [d for p in prefixes for d in ros_include_dirs(p)]
     libs = [str(p / 'lib') for p in prefixes if (p / 'lib').is_dir()]
+    # Optional: a machine that cannot build it still gets the package; the nodes then say so
+    # and use their rclpy sample path (`make setup` checks that it was built).
     return Extension(
         f'{PACKAGE}.ros._sample_loop', sources=[f'{PACKAGE}/ros/_sample_loop.c'],
         include_dirs=includes, library_dirs=libs, runtime_library_dirs=libs,
         libraries=['rcl', 'rcutils', 'rmw', 'rosidl_runtime_c',
                    'sensor_msgs__rosidl_typesupport_c', 'sensor_msgs__rosidl_generator_c',
                    'bhm_msgs__rosidl_typesupport_c', 'bhm_msgs__rosidl_generator_c'],
-        extra_compile_args=['-O2', '-Wall', '-Wno-missing-field-initializers'])
+        extra_compile_args=['-O2', '-Wall', '-Wno-missing-field-initializers'], optional=True)
 
 
 setup(

@@ -23,13 +23,15 @@
  * design_capacity, power_supply_health) of the output BatteryState (the input otherwise).
  * An exception in the callback or a malformed return is printed and counted, never fatal.
  *
- * `EstimateLoop(node_pointer, callback, input_topic, input_qos, dispatch='thread')` is the same
- * machinery for the prognoser's input: it takes each SocEstimate and calls `callback(sec,
- * nanosec, soc, soc_std, voltage_v, discharge_current_a, voltage_pred_v, innovation_v,
- * innovation_std_v, status, status_message, state, covariance)` (tuples of floats), publishing
- * nothing. `dispatch`: 'thread' (a thread of the loop's own, woken by the rmw's new-message
- * callback) or 'listener' (the samples handled inside that callback, on the middleware's
- * receiving thread: no second thread to wake, for short callbacks).
+ * `EstimateLoop(node_pointer, callback, input_topic, input_qos)` is the same machinery for the
+ * prognoser's input: it takes each SocEstimate and calls `callback(sec, nanosec, soc, soc_std,
+ * voltage_v, discharge_current_a, voltage_pred_v, innovation_v, innovation_std_v, status,
+ * status_message, state, covariance)` (tuples of floats), publishing nothing.
+ *
+ * The Python work runs on the loop's own thread, woken by the rmw's new-message callback. Not
+ * inside that callback: it runs on Fast DDS's receiving thread, which an rclpy call creating or
+ * destroying an entity waits for while holding the GIL (rclpy does that when `use_sim_time`
+ * changes, for one), so taking the GIL there can deadlock the process.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -60,7 +62,6 @@ typedef struct {
   /* Woken by the rmw's new-message callback where it has one (Fast DDS does): cheaper than an
    * rcl wait set, which attaches and detaches its conditions on every wait. */
   int notified;
-  int in_listener;      /* dispatch "listener": samples handled on the middleware's thread */
   pthread_mutex_t mutex;
   pthread_cond_t cond;
   int pending;
@@ -162,25 +163,18 @@ static int init_waiting(SampleLoop *self);
 static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
   static char *kwlist[] = {"node_pointer", "callback", "input_topic", "soc_topic", "state_topic",
                            "input_qos", "output_qos", "frame_id", "model", "estimator",
-                           "state_names", "dispatch", NULL};
+                           "state_names", NULL};
   unsigned long long pointer;
   PyObject *callback, *input_qos, *output_qos, *names;
   const char *input_topic, *soc_topic, *state_topic, *frame_id, *model, *estimator;
-  const char *dispatch = "thread";
   if (self->entities || self->running) {
     PyErr_SetString(PyExc_RuntimeError, "SampleLoop is already initialized");
     return -1;
   }
-  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsssOOsssO|s", kwlist, &pointer, &callback,
+  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsssOOsssO", kwlist, &pointer, &callback,
                                    &input_topic, &soc_topic, &state_topic, &input_qos,
-                                   &output_qos, &frame_id, &model, &estimator, &names,
-                                   &dispatch))
+                                   &output_qos, &frame_id, &model, &estimator, &names))
     return -1;
-  if (strcmp(dispatch, "thread") != 0 && strcmp(dispatch, "listener") != 0) {
-    PyErr_Format(PyExc_ValueError, "dispatch must be 'thread' or 'listener', got '%s'", dispatch);
-    return -1;
-  }
-  self->in_listener = dispatch[0] == 'l';
   if (!PyCallable_Check(callback)) {
     PyErr_SetString(PyExc_TypeError, "callback must be callable");
     return -1;
@@ -337,14 +331,21 @@ static int fill_outputs(SampleLoop *self, PyObject *answer) {
   return 1;
 }
 
-/* Called without the GIL; `thread_state` is this thread's own (NULL: PyGILState's). */
+/* Print the callback's exception (not kept in sys.last_*; a SystemExit there is only reported:
+ * the loop's thread is not the place to end the interpreter). GIL held. */
+static void report_error(void) {
+  if (PyErr_ExceptionMatches(PyExc_SystemExit)) {
+    PyErr_Clear();
+    fprintf(stderr, "bhm_nodes.ros._sample_loop: SystemExit in a callback ignored\n");
+    return;
+  }
+  PyErr_PrintEx(0);
+}
+
+/* Called without the GIL, with this thread's own Python thread state. */
 static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
   const sensor_msgs__msg__BatteryState *in = &self->in;
-  PyGILState_STATE gil = PyGILState_UNLOCKED;
-  if (thread_state)
-    PyEval_RestoreThread(thread_state);
-  else
-    gil = PyGILState_Ensure();
+  PyEval_RestoreThread(thread_state);
   PyObject *answer = PyObject_CallFunction(
       self->callback, "iIdddid", (int)in->header.stamp.sec, (unsigned int)in->header.stamp.nanosec,
       (double)in->voltage, (double)in->current, (double)in->temperature,
@@ -353,12 +354,9 @@ static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
   Py_XDECREF(answer);
   if (publish < 0) {
     self->n_errors++;
-    PyErr_Print();
+    report_error();
   }
-  if (thread_state)
-    (void)PyEval_SaveThread();
-  else
-    PyGILState_Release(gil);
+  (void)PyEval_SaveThread();
   if (publish <= 0) return;
   if (rcl_publish(&self->soc_pub, &self->soc_out, NULL) != RCL_RET_OK ||
       rcl_publish(&self->state_pub, &self->state_out, NULL) != RCL_RET_OK) {
@@ -372,11 +370,7 @@ static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
 /* EstimateLoop: the numbers of one SocEstimate to the callback (its answer is ignored). */
 static void handle_estimate(SampleLoop *self, PyThreadState *thread_state) {
   const bhm_msgs__msg__SocEstimate *in = &self->estimate_in;
-  PyGILState_STATE gil = PyGILState_UNLOCKED;
-  if (thread_state)
-    PyEval_RestoreThread(thread_state);
-  else
-    gil = PyGILState_Ensure();
+  PyEval_RestoreThread(thread_state);
   PyObject *state = PyTuple_New((Py_ssize_t)in->state.size);
   PyObject *covariance = PyTuple_New((Py_ssize_t)in->covariance.size);
   PyObject *answer = NULL;
@@ -396,13 +390,10 @@ static void handle_estimate(SampleLoop *self, PyThreadState *thread_state) {
   Py_XDECREF(covariance);
   if (!answer) {
     self->n_errors++;
-    PyErr_Print();
+    report_error();
   }
   Py_XDECREF(answer);
-  if (thread_state)
-    (void)PyEval_SaveThread();
-  else
-    PyGILState_Release(gil);
+  (void)PyEval_SaveThread();
 }
 
 /* Take and handle every message waiting (called without the GIL). */
@@ -473,27 +464,6 @@ static void *run(void *arg) {
   return NULL;
 }
 
-static __thread PyThreadState *listener_state = NULL;
-
-/* dispatch "listener": the rmw's new-message callback takes and handles the samples itself, on
- * the middleware's receiving thread (no second thread to wake). That thread gets one Python
- * thread state for its life; a Python thread (the callback can run in the one registering it)
- * uses its own. */
-static void on_new_message_listener(const void *user_data, size_t number_of_events) {
-  SampleLoop *self = (SampleLoop *)user_data;
-  (void)number_of_events;
-  pthread_mutex_lock(&self->mutex);
-  if (!self->stop) {
-    PyThreadState *state = listener_state;
-    if (!state && !PyGILState_GetThisThreadState()) {
-      (void)PyGILState_Ensure();   /* never released: the state lives as long as the thread */
-      state = listener_state = PyEval_SaveThread();
-    }
-    take_all(self, state);
-  }
-  pthread_mutex_unlock(&self->mutex);
-}
-
 static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
   if (!(self->entities & E_WAIT)) {
     PyErr_SetString(PyExc_RuntimeError, "SampleLoop is closed");
@@ -501,19 +471,6 @@ static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)
   }
   if (self->running) Py_RETURN_NONE;
   self->stop = 0;
-  if (self->in_listener) {
-    rcl_ret_t ret;
-    Py_BEGIN_ALLOW_THREADS   /* samples already waiting are handled in this call */
-    if (self->notified)
-      IGNORE(rcl_subscription_set_on_new_message_callback(&self->sub, NULL, NULL));
-    ret = rcl_subscription_set_on_new_message_callback(&self->sub, on_new_message_listener,
-                                                       self);
-    Py_END_ALLOW_THREADS
-    if (ret != RCL_RET_OK) return rcl_error("rcl_subscription_set_on_new_message_callback");
-    self->notified = 1;
-    self->running = 1;
-    Py_RETURN_NONE;
-  }
   if (pthread_create(&self->thread, NULL, run, self) != 0) {
     PyErr_SetString(PyExc_RuntimeError, "cannot start the sample thread");
     return NULL;
@@ -524,18 +481,6 @@ static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)
 
 static void stop_thread(SampleLoop *self) {
   if (!self->running) return;
-  if (self->in_listener) {
-    /* A callback in progress may wait for the GIL: give it up while it finishes. */
-    Py_BEGIN_ALLOW_THREADS
-    pthread_mutex_lock(&self->mutex);
-    self->stop = 1;
-    pthread_mutex_unlock(&self->mutex);
-    IGNORE(rcl_subscription_set_on_new_message_callback(&self->sub, NULL, NULL));
-    Py_END_ALLOW_THREADS
-    self->notified = 0;
-    self->running = 0;
-    return;
-  }
   pthread_mutex_lock(&self->mutex);
   self->stop = 1;
   pthread_cond_signal(&self->cond);
@@ -581,24 +526,19 @@ static void SampleLoop_dealloc(SampleLoop *self) {
 }
 
 static int EstimateLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
-  static char *kwlist[] = {"node_pointer", "callback", "input_topic", "input_qos", "dispatch",
-                           NULL};
+  static char *kwlist[] = {"node_pointer", "callback", "input_topic", "input_qos", NULL};
   unsigned long long pointer;
   PyObject *callback, *input_qos;
-  const char *input_topic, *dispatch = "thread";
+  const char *input_topic;
   if (self->entities || self->running) {
     PyErr_SetString(PyExc_RuntimeError, "EstimateLoop is already initialized");
     return -1;
   }
-  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsO|s", kwlist, &pointer, &callback,
-                                   &input_topic, &input_qos, &dispatch))
+  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsO", kwlist, &pointer, &callback,
+                                   &input_topic, &input_qos))
     return -1;
   if (!PyCallable_Check(callback)) {
     PyErr_SetString(PyExc_TypeError, "callback must be callable");
-    return -1;
-  }
-  if (strcmp(dispatch, "thread") != 0 && strcmp(dispatch, "listener") != 0) {
-    PyErr_Format(PyExc_ValueError, "dispatch must be 'thread' or 'listener', got '%s'", dispatch);
     return -1;
   }
   rmw_qos_profile_t in_qos;
@@ -610,7 +550,6 @@ static int EstimateLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
     return -1;
   }
   self->kind = KIND_ESTIMATE;
-  self->in_listener = dispatch[0] == 'l';
   Py_INCREF(callback);
   Py_XSETREF(self->callback, callback);
   sensor_msgs__msg__BatteryState__init(&self->in);
@@ -660,8 +599,7 @@ static PyTypeObject EstimateLoopType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "bhm_nodes.ros._sample_loop.EstimateLoop",
     .tp_doc = PyDoc_STR("A SocEstimate subscription in C whose numbers go to a Python callable: "
-                        "EstimateLoop(node_pointer, callback, input_topic, input_qos, "
-                        "dispatch='thread'); callback(sec, nanosec, soc, soc_std, voltage_v, "
+                        "EstimateLoop(node_pointer, callback, input_topic, input_qos); callback(sec, nanosec, soc, soc_std, voltage_v, "
                         "discharge_current_a, voltage_pred_v, innovation_v, innovation_std_v, "
                         "status, status_message, state, covariance) with tuples of floats."),
     .tp_basicsize = sizeof(SampleLoop),

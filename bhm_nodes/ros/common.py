@@ -159,15 +159,17 @@ def check_sample_path(name: str) -> str:
     return name
 
 
-def load_sample_loop() -> Any:
-    """The C extension `bhm_nodes.ros._sample_loop`; ConfigError if it cannot be loaded."""
+def load_sample_loop(node: Node) -> Any:
+    """The C extension `bhm_nodes.ros._sample_loop`, or None (with a warning: the node then
+    takes its rclpy sample path) if this install has none."""
     try:
         from bhm_nodes.ros import _sample_loop
     except ImportError as err:
-        msg = (f"sample_path 'rcl' needs the C extension bhm_nodes.ros._sample_loop, which "
-               f"cannot be loaded ({err}); reinstall with 'make setup', or set "
-               f"sample_path:=rclpy")
-        raise ConfigError(msg) from err
+        node.get_logger().warn(
+            f"sample_path 'rcl' needs the C extension bhm_nodes.ros._sample_loop, which cannot "
+            f"be loaded ({err}): using the rclpy sample path (more CPU per sample); 'make "
+            f"setup' builds it")
+        return None
     return _sample_loop
 
 

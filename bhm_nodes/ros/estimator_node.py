@@ -8,8 +8,7 @@ this node's SOC level and the prognoser's RUL warning) and `/diagnostics`. All t
 
 The samples and their two outputs go through `sample_path`: `rcl` (the default) is the C
 extension `bhm_nodes.ros._sample_loop` on this node's rcl handle, which takes each BatteryState
-and publishes the outputs in C (on the middleware's receiving thread) and calls `on_sample` for
-the numbers; `rclpy` is an rclpy subscription and publishers (half a millisecond more CPU per
+and publishes the outputs in C on a thread of its own and calls `on_sample` for the numbers; `rclpy` is an rclpy subscription and publishers (half a millisecond more CPU per
 sample). Both run the same `process` on every sample, and rclpy keeps the rest (parameters,
 timers, bhm/eod, diagnostics).
 """
@@ -98,7 +97,7 @@ class EstimatorNode(Node):
         # Last: samples may arrive (on another thread, for rcl) as soon as this is made.
         if p['sample_path'] == 'rcl':
             self.sample_loop = self._start_sample_loop()
-        else:
+        if self.sample_loop is None:
             self.soc_pub = self.create_publisher(SocEstimateMsg, 'bhm/soc', OUTPUT_QOS)
             self.state_pub = self.create_publisher(BatteryState, 'bhm/battery_state',
                                                    OUTPUT_QOS)
@@ -111,25 +110,16 @@ class EstimatorNode(Node):
             f'{"from voltage" if initial is None else initial}')
 
     def _start_sample_loop(self) -> Any:
-        """The C sample path on this node's rcl handle, started (see the module docstring)."""
-        sample_loop = load_sample_loop().SampleLoop
-
-        def make(dispatch: str) -> Any:
-            return sample_loop(
-                self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc',
-                'bhm/battery_state', qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS),
-                self.battery_id, self.tracker.model.name, self.estimator_name,
-                list(self.tracker.model.state_names), dispatch=dispatch)
-        # On the middleware's receiving thread (about 10 % less CPU per sample than waking a
-        # thread of our own), where the rmw offers a new-message callback; else a thread.
-        loop = make('listener')
-        try:
-            loop.start()
-        except RuntimeError as err:
-            loop.close()
-            self.get_logger().info(f'sample loop on a thread of its own ({err})')
-            loop = make('thread')
-            loop.start()
+        """The C sample path on this node's rcl handle, started (see the module docstring);
+        None if this install has no C extension."""
+        extension = load_sample_loop(self)
+        if extension is None:
+            return None
+        loop = extension.SampleLoop(
+            self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc', 'bhm/battery_state',
+            qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS), self.battery_id,
+            self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
+        loop.start()
         return loop
 
     def destroy_node(self) -> None:

@@ -94,11 +94,10 @@ class PrognoserNode(Node):
         self.last_wall = math.nan
         # Last: estimates may arrive (on another thread, for rcl) as soon as this is made.
         self.estimate_loop: Any = None
-        if p['sample_path'] == 'rcl':
-            # A thread of its own, not the middleware's: a prediction takes tens of ms.
-            self.estimate_loop = load_sample_loop().EstimateLoop(
-                self.handle.pointer, self.on_estimate, 'bhm/soc', qos_numbers(INTERNAL_QOS),
-                dispatch='thread')
+        extension = load_sample_loop(self) if p['sample_path'] == 'rcl' else None
+        if extension is not None:
+            self.estimate_loop = extension.EstimateLoop(
+                self.handle.pointer, self.on_estimate, 'bhm/soc', qos_numbers(INTERNAL_QOS))
             self.estimate_loop.start()
         else:
             self.create_subscription(SocEstimateMsg, 'bhm/soc', self.on_soc, INTERNAL_QOS)

@@ -1,5 +1,4 @@
-"""The C sample loop (`bhm_nodes.ros._sample_loop`) in this process, on an rclpy node, with
-either dispatch (on the middleware's thread, or on a thread of the loop's own).
+"""The C sample loops (`bhm_nodes.ros._sample_loop`) in this process, on an rclpy node.
 
 A callback that raises, returns something malformed or None must cost that sample only: the
 loop counts it, publishes nothing for it and goes on with the next.
@@ -8,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -76,8 +76,7 @@ def answer(voltage: float) -> tuple[Any, ...]:
             f'sample at {voltage} V', (soc, 2.0, 2.0 * soc, 3.0, 2))
 
 
-@pytest.mark.parametrize('dispatch', ['listener', 'thread'])
-def test_a_bad_callback_costs_its_sample_only(node: Node, dispatch: str) -> None:
+def test_a_bad_callback_costs_its_sample_only(node: Node) -> None:
     seen: list[tuple[Any, ...]] = []
 
     def callback(*numbers: Any) -> Any:
@@ -96,7 +95,7 @@ def test_a_bad_callback_costs_its_sample_only(node: Node, dispatch: str) -> None
 
     loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
                                    'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
-                                   'thevenin', 'ekf', ['soc', 'up_v'], dispatch=dispatch)
+                                   'thevenin', 'ekf', ['soc', 'up_v'])
     got: dict[str, list[Any]] = {'soc': [], 'state': []}
     keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -151,8 +150,6 @@ def test_bad_arguments_are_refused(node: Node) -> None:
         _sample_loop.SampleLoop(*args[:5], (1, -1, 2, 2), *args[6:])
     with pytest.raises(RuntimeError, match='topic|rcl_subscription_init'):
         _sample_loop.SampleLoop(*args[:2], 'bad topic name!', *args[3:])
-    with pytest.raises(ValueError, match='dispatch'):
-        _sample_loop.SampleLoop(*args, dispatch='later')
 
 
 def test_the_estimate_loop_passes_the_fields_and_survives_a_bad_callback(node: Node) -> None:
@@ -187,3 +184,73 @@ def test_the_estimate_loop_passes_the_fields_and_survives_a_bad_callback(node: N
     assert seen[0] == (50, 7, 0.8, 0.01, 23.0, 12.0, 23.1, -0.1, 0.02, 1, 'gap of 6.0 s',
                        (0.8, 0.2), (1e-4, 0.0, 0.0, 2e-4))
     assert [f[0] for f in seen] == [50, 51, 52]
+
+
+def test_entities_come_and_go_while_samples_flow(node: Node) -> None:
+    """rclpy creating and destroying entities on the node (as it does when use_sim_time
+    changes) while the loop's callback holds the GIL must not deadlock: the callback never runs
+    on the middleware's receiving thread, which such a call waits for."""
+    def callback(*numbers: Any) -> Any:
+        deadline = time.perf_counter() + 0.002   # hold the GIL a while, as a busy filter would
+        while time.perf_counter() < deadline:
+            pass
+        return answer(numbers[2])
+
+    loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
+                                   'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
+                                   'thevenin', 'ekf', ['soc', 'up_v'])
+    pub = node.create_publisher(BatteryState, '/t1/battery/state', SENSOR_QOS)
+    loop.start()
+    stop = threading.Event()
+
+    def feed() -> None:
+        msg = BatteryState()
+        k = 0
+        while not stop.is_set():
+            k += 1
+            msg.header.stamp.sec, msg.voltage = k, 20.0 + (k % 10)
+            pub.publish(msg)
+            time.sleep(0.001)
+    feeder = threading.Thread(target=feed, daemon=True)
+    try:
+        assert wait_for(lambda: pub.get_subscription_count() >= 1)
+        feeder.start()
+        assert wait_for(lambda: loop.counts()['taken'] > 20)
+        cycles = 0
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            sub = node.create_subscription(SocEstimate, '/t1/other', lambda m: None, 10)
+            node.destroy_subscription(sub)
+            cycles += 1
+        assert cycles > 20 and loop.counts()['published'] > 20
+    finally:
+        stop.set()
+        feeder.join(timeout=2.0)
+        loop.close()
+
+
+def test_without_the_extension_the_nodes_take_the_rclpy_path(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import bhm_nodes.ros as ros_package
+    from bhm_nodes.ros.estimator_node import EstimatorNode
+    from bhm_nodes.ros.prognoser_node import PrognoserNode
+
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.setitem(sys.modules, 'bhm_nodes.ros._sample_loop', None)   # import fails
+    monkeypatch.delattr(ros_package, '_sample_loop', raising=False)
+    rclpy.init(args=['test', '--ros-args', '-p', 'initial_soc:=0.5'])
+    try:
+        estimator, prognoser = EstimatorNode(), PrognoserNode()
+        try:
+            assert estimator.sample_loop is None and prognoser.estimate_loop is None
+            # The rclpy path's entities (the C path would not make these Python objects).
+            assert estimator.soc_pub.topic_name == '/bhm/soc'
+            assert estimator.state_pub.topic_name == '/bhm/battery_state'
+            assert any(s.topic_name == '/bhm/soc' for s in prognoser.subscriptions)
+        finally:
+            estimator.destroy_node()
+            prognoser.destroy_node()
+    finally:
+        rclpy.try_shutdown()
