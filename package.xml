@@ -5,7 +5,8 @@
   <version>0.1.0</version>
   <description>
     Onboard battery health management for drones: state-of-charge estimation (Coulomb counting,
-    EKF) on equivalent-circuit battery models and end-of-discharge prediction, as ROS 2 nodes.
+    EKF, UKF) on equivalent-circuit battery models and end-of-discharge prediction, as ROS 2
+    nodes.
   </description>
   <maintainer email="bhm-nodes@users.noreply.github.com">bhm_nodes developers</maintainer>
   <license>Apache-2.0</license>
@@ -16,6 +17,11 @@
   <depend>builtin_interfaces</depend>
   <depend>diagnostic_msgs</depend>
   <depend>bhm_msgs</depend>
+  <!-- The C extension bhm_nodes.ros._sample_loop compiles against these. -->
+  <depend>rcl</depend>
+  <depend>rmw</depend>
+  <depend>rcutils</depend>
+  <depend>rosidl_runtime_c</depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
