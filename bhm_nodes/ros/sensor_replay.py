@@ -147,9 +147,14 @@ class SensorReplay(Node):
                 if delay > 0:
                     time.sleep(delay)
             pub = self.state_pub if kind == 'state' else self.truth_pub
-            pub.publish(msg)  # type: ignore[arg-type]
-            if self.clock_pub is not None:
-                self.clock_pub.publish(Clock(clock=conv.s_to_time(t_rec)))
+            try:
+                pub.publish(msg)  # type: ignore[arg-type]
+                if self.clock_pub is not None:
+                    self.clock_pub.publish(Clock(clock=conv.s_to_time(t_rec)))
+            except Exception:  # rclpy's RCLError: "publisher's context is invalid"
+                if not rclpy.ok():   # SIGINT/SIGTERM shut the context down since the check
+                    return
+                raise
             self.published += 1
             if rate == 0 and self.published % 50 == 0:
                 self.state_pub.wait_for_all_acked(Duration(seconds=5))
@@ -162,6 +167,8 @@ class SensorReplay(Node):
             self.play_once()
             if not self.p['loop']:
                 break
+        if not rclpy.ok():   # stopped by a signal: nothing left to flush to
+            return
         for pub in (self.state_pub, self.truth_pub):
             pub.wait_for_all_acked(Duration(seconds=5))
         self.get_logger().info(f'end of {self.path}: {self.published} messages published')
