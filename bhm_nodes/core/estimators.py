@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from bhm_nodes.core.adaptive import ResistanceAugmentedModel, augmented_tuning
 from bhm_nodes.core.battery import FilterTuning
 from bhm_nodes.core.models import (BatteryModel, FloatStateModel, SingleStateModel,
-                                   has_float_state)
+                                   has_float_state, has_methods)
 
 FloatArray = NDArray[np.float64]
 
@@ -76,8 +76,7 @@ class _ThroughArrays:
 
 def _single_state(model: BatteryModel) -> SingleStateModel | _ThroughArrays:
     """The model itself if it evaluates one state on floats, else an adapter to its arrays."""
-    if all(callable(getattr(model, name, None))
-           for name in ('predict_one', 'measure_one', 'voltage_one')):
+    if has_methods(model, ('predict_one', 'measure_one', 'voltage_one')):
         return model  # type: ignore[return-value]
     return _ThroughArrays(model)
 
@@ -443,9 +442,7 @@ class _OnFloats(_Estimator):
 
     def snapshot(self) -> tuple[float, float, FloatArray, FloatArray]:
         """Return `(soc, soc_std, x, p)`, the state and covariance as new arrays."""
-        x, p, model = self._xf, self._pf, self._floats
-        soc_var = self._kernels.quadratic(model.soc_gradient_floats(x), p)   # as `soc_std`
-        return model.soc_floats(x), math.sqrt(max(soc_var, 0.0)), np.array(x), np.array(p)
+        return self.soc, self.soc_std, np.array(self._xf), np.array(self._pf)
 
     def _process_noise_floats(self, dt_s: float,
                               x: tuple[float, ...]) -> tuple[tuple[float, ...], ...]:

@@ -219,9 +219,33 @@ FLOAT_STATE_METHODS = ('predict_floats', 'measure_floats', 'voltage_floats', 'so
                        'soc_gradient_floats', 'clamp_floats')
 
 
+def has_methods(obj: object, names: tuple[str, ...]) -> bool:
+    """Whether `obj` has a callable attribute of each of `names` (a protocol's methods)."""
+    return all(callable(getattr(obj, name, None)) for name in names)
+
+
 def has_float_state(model: object) -> bool:
     """Whether `model` offers the `FloatStateModel` methods."""
-    return all(callable(getattr(model, name, None)) for name in FLOAT_STATE_METHODS)
+    return has_methods(model, FLOAT_STATE_METHODS)
+
+
+class _OneFromFloats:
+    """`SingleStateModel` from the `FloatStateModel` methods: the same values, in arrays."""
+
+    def predict_one(self, x: FloatArray, current_a: float,
+                    dt_s: float) -> tuple[FloatArray, FloatArray]:
+        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
+        state, jac = self.predict_floats(x.tolist(), current_a, dt_s)  # type: ignore[attr-defined]
+        return np.array(state), np.array(jac)
+
+    def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
+        """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
+        v, h = self.measure_floats(x.tolist(), current_a)  # type: ignore[attr-defined]
+        return v, np.array(h)
+
+    def voltage_one(self, x: FloatArray, current_a: float) -> float:
+        """Return `float(voltage(x, i))` for one state (on floats)."""
+        return self.voltage_floats(x.tolist(), current_a)  # type: ignore[attr-defined,no-any-return]
 
 
 # --- SOC lookup tables ---------------------------------------------------------------------------
@@ -490,7 +514,7 @@ def _check_state(x: ArrayLike, n: int) -> FloatArray:
     return arr
 
 
-class _SocFirstState:
+class _SocFirstState(_OneFromFloats):
     """Shared by the models whose first state is the SOC and whose voltage is `e - r0(soc) * i`.
 
     A model supplies `n_states`, the table `_r0`, `_source` (`e` of a validated state array),
@@ -582,13 +606,8 @@ class _SocFirstState:
     def clamp(self, x: FloatArray) -> FloatArray:
         """Return `x` with the SOC clipped to [0, 1]."""
         out = np.array(x, dtype=float, copy=True)
-        if out.ndim == 1:   # one state (the filters): compare floats, NaN left as np.clip does
-            s = out[0]
-            if s < 0.0:
-                out[0] = 0.0
-            elif s > 1.0:
-                out[0] = 1.0
-            return out
+        if out.ndim == 1:   # one state (the filters): `clamp_floats`, NaN left as np.clip does
+            return np.array(self.clamp_floats(out.tolist()))
         out[..., 0] = _clip01(out[..., 0])
         return out
 
@@ -746,24 +765,9 @@ class TheveninModel(_SocFirstState):
                        current_a: float) -> tuple[float, tuple[float, float]]:
         """`FloatStateModel.measure_floats`: the voltage and `[dOCV/dsoc - i dr0/dsoc, -1]`."""
         s, up = state
-        v = self._ocv_at(s) - up - self._r0.value_at(s) * current_a
-        return v, (self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0)
+        return (self._voltage_floats(s, up, current_a),
+                (self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0))
 
-    def predict_one(self, x: FloatArray, current_a: float,
-                    dt_s: float) -> tuple[FloatArray, FloatArray]:
-        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
-        state, jac = self.predict_floats(x.tolist(), current_a, dt_s)
-        return np.array(state), np.array(jac)
-
-    def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
-        """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
-        v, h = self.measure_floats(x.tolist(), current_a)
-        return v, np.array(h)
-
-    def voltage_one(self, x: FloatArray, current_a: float) -> float:
-        """Return `float(voltage(x, i))` for one state (on floats)."""
-        s, up = x.tolist()
-        return self._voltage_floats(s, up, current_a)
 
     def state_jacobian(self, x: FloatArray, current_a: ArrayLike, dt_s: ArrayLike) -> FloatArray:
         """Return d step / d x = [[1, 0], [dup'/dsoc, exp(-dt/tau)]]."""
@@ -935,24 +939,9 @@ class Rc2Model(_SocFirstState):
                        current_a: float) -> tuple[float, tuple[float, float, float]]:
         """`FloatStateModel.measure_floats`: the voltage and `[dOCV/dsoc - i dr0/dsoc, -1, -1]`."""
         s, v1, v2 = state
-        v = self._ocv_at(s) - v1 - v2 - self._r0.value_at(s) * current_a
-        return v, (self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0, -1.0)
+        return (self._voltage_floats(s, v1, v2, current_a),
+                (self._ocv_slope_at(s) - current_a * self._r0.slope_at(s), -1.0, -1.0))
 
-    def predict_one(self, x: FloatArray, current_a: float,
-                    dt_s: float) -> tuple[FloatArray, FloatArray]:
-        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
-        state, jac = self.predict_floats(x.tolist(), current_a, dt_s)
-        return np.array(state), np.array(jac)
-
-    def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
-        """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
-        v, h = self.measure_floats(x.tolist(), current_a)
-        return v, np.array(h)
-
-    def voltage_one(self, x: FloatArray, current_a: float) -> float:
-        """Return `float(voltage(x, i))` for one state (on floats)."""
-        s, v1, v2 = x.tolist()
-        return self._voltage_floats(s, v1, v2, current_a)
 
     def state_jacobian(self, x: FloatArray, current_a: ArrayLike, dt_s: ArrayLike) -> FloatArray:
         """Return d step / d x: `[[1, 0, 0], [dv1'/dsoc, a1, 0], [dv2'/dsoc, 0, a2]]`."""
@@ -977,7 +966,7 @@ class Rc2Model(_SocFirstState):
 # --- NASA Edge-540T circuit ----------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class NasaCircuitModel:
+class NasaCircuitModel(_OneFromFloats):
     """Edge-540T 3-capacitor equivalent circuit (paper 002 Table 1, SPEC 2.3).
 
     State `[qb_c, qcp_c, qcs_c]`: the charges in `Cb`, `Ccp`, `Cs`. With
@@ -1157,14 +1146,9 @@ class NasaCircuitModel:
     def clamp(self, x: FloatArray) -> FloatArray:
         """Return `x` with `qb` clipped to `[qmax - cmax, qmax]` (SOC in [0, 1])."""
         out = np.array(x, dtype=float, copy=True)
+        if out.ndim == 1:   # one state (the filters): `clamp_floats`, NaN left as np.clip does
+            return np.array(self.clamp_floats(out.tolist()))
         low, high = self.qmax_c - self.cmax_c, self.qmax_c
-        if out.ndim == 1:   # one state (the filters): compare floats, NaN left as np.clip does
-            qb = out[0]
-            if qb < low:
-                out[0] = low
-            elif qb > high:
-                out[0] = high
-            return out
         out[..., 0] = np.minimum(np.maximum(out[..., 0], low), high)
         return out
 
@@ -1509,21 +1493,6 @@ class NasaCircuitModel:
             return (high, *state[1:])
         return state
 
-    def predict_one(self, x: FloatArray, current_a: float,
-                    dt_s: float) -> tuple[FloatArray, FloatArray]:
-        """Return `(step(x, i, dt), state_jacobian(x, i, dt))` for one state (on floats)."""
-        state, jac = self.predict_floats(x.tolist(), current_a, dt_s)
-        return np.array(state), np.array(jac)
-
-    def measure_one(self, x: FloatArray, current_a: float) -> tuple[float, FloatArray]:
-        """Return `(float(voltage(x, i)), output_jacobian(x, i))` for one state (on floats)."""
-        v, h = self.measure_floats(x.tolist(), current_a)
-        return v, np.array(h)
-
-    def voltage_one(self, x: FloatArray, current_a: float) -> float:
-        """Return `float(voltage(x, i))` for one state (on floats)."""
-        qb, qcp, qcs = x.tolist()
-        return self._voltage_floats(qb, qcp, qcs, current_a)
 
 
 class _NasaStep(NamedTuple):

@@ -160,6 +160,48 @@ static void on_new_message(const void *user_data, size_t number_of_events) {
 
 static int init_waiting(SampleLoop *self);
 
+/* What both loops set up first: the checks, the callback, the messages and the subscription to
+ * `input_topic`; -1 with a Python exception set (and whatever was made released). */
+static int init_input(SampleLoop *self, int kind, unsigned long long pointer, PyObject *callback,
+                      const rosidl_message_type_support_t *type_support,
+                      const char *input_topic, PyObject *input_qos) {
+  if (self->entities || self->running) {
+    PyErr_SetString(PyExc_RuntimeError, "the loop is already initialized");
+    return -1;
+  }
+  if (!PyCallable_Check(callback)) {
+    PyErr_SetString(PyExc_TypeError, "callback must be callable");
+    return -1;
+  }
+  rmw_qos_profile_t in_qos;
+  if (parse_qos(input_qos, &in_qos)) return -1;
+  self->node = (rcl_node_t *)(uintptr_t)pointer;
+  if (!rcl_node_is_valid(self->node)) {
+    rcl_reset_error();
+    PyErr_SetString(PyExc_ValueError, "node_pointer is not a valid rcl node");
+    return -1;
+  }
+  self->kind = kind;
+  Py_INCREF(callback);
+  Py_XSETREF(self->callback, callback);
+  sensor_msgs__msg__BatteryState__init(&self->in);
+  bhm_msgs__msg__SocEstimate__init(&self->estimate_in);
+  sensor_msgs__msg__BatteryState__init(&self->state_out);
+  bhm_msgs__msg__SocEstimate__init(&self->soc_out);
+  self->entities |= E_MSGS;
+  rcl_subscription_options_t sub_options = rcl_subscription_get_default_options();
+  sub_options.qos = in_qos;
+  self->sub = rcl_get_zero_initialized_subscription();
+  if (rcl_subscription_init(&self->sub, self->node, type_support, input_topic, &sub_options) !=
+      RCL_RET_OK) {
+    rcl_error("rcl_subscription_init");
+    release(self);
+    return -1;
+  }
+  self->entities |= E_SUB;
+  return 0;
+}
+
 static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
   static char *kwlist[] = {"node_pointer", "callback", "input_topic", "soc_topic", "state_topic",
                            "input_qos", "output_qos", "frame_id", "model", "estimator",
@@ -167,46 +209,17 @@ static int SampleLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
   unsigned long long pointer;
   PyObject *callback, *input_qos, *output_qos, *names;
   const char *input_topic, *soc_topic, *state_topic, *frame_id, *model, *estimator;
-  if (self->entities || self->running) {
-    PyErr_SetString(PyExc_RuntimeError, "SampleLoop is already initialized");
-    return -1;
-  }
   if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsssOOsssO", kwlist, &pointer, &callback,
                                    &input_topic, &soc_topic, &state_topic, &input_qos,
                                    &output_qos, &frame_id, &model, &estimator, &names))
     return -1;
-  if (!PyCallable_Check(callback)) {
-    PyErr_SetString(PyExc_TypeError, "callback must be callable");
+  rmw_qos_profile_t out_qos;
+  if (parse_qos(output_qos, &out_qos)) return -1;
+  if (init_input(self, KIND_SAMPLE, pointer, callback,
+                 ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, BatteryState), input_topic,
+                 input_qos))
     return -1;
-  }
-  rmw_qos_profile_t in_qos, out_qos;
-  if (parse_qos(input_qos, &in_qos) || parse_qos(output_qos, &out_qos)) return -1;
-  self->node = (rcl_node_t *)(uintptr_t)pointer;
-  if (!rcl_node_is_valid(self->node)) {
-    rcl_reset_error();
-    PyErr_SetString(PyExc_ValueError, "node_pointer is not a valid rcl node");
-    return -1;
-  }
-  Py_INCREF(callback);
-  Py_XSETREF(self->callback, callback);
-
-  sensor_msgs__msg__BatteryState__init(&self->in);
-  bhm_msgs__msg__SocEstimate__init(&self->estimate_in);
-  sensor_msgs__msg__BatteryState__init(&self->state_out);
-  bhm_msgs__msg__SocEstimate__init(&self->soc_out);
-  self->entities |= E_MSGS;
   if (init_strings(self, frame_id, model, estimator, names)) goto fail;
-
-  rcl_subscription_options_t sub_options = rcl_subscription_get_default_options();
-  sub_options.qos = in_qos;
-  self->sub = rcl_get_zero_initialized_subscription();
-  if (rcl_subscription_init(&self->sub, self->node,
-                            ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, BatteryState),
-                            input_topic, &sub_options) != RCL_RET_OK) {
-    rcl_error("rcl_subscription_init");
-    goto fail;
-  }
-  self->entities |= E_SUB;
   rcl_publisher_options_t pub_options = rcl_publisher_get_default_options();
   pub_options.qos = out_qos;
   self->soc_pub = rcl_get_zero_initialized_publisher();
@@ -530,44 +543,12 @@ static int EstimateLoop_init(SampleLoop *self, PyObject *args, PyObject *kwds) {
   unsigned long long pointer;
   PyObject *callback, *input_qos;
   const char *input_topic;
-  if (self->entities || self->running) {
-    PyErr_SetString(PyExc_RuntimeError, "EstimateLoop is already initialized");
-    return -1;
-  }
   if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOsO", kwlist, &pointer, &callback,
                                    &input_topic, &input_qos))
     return -1;
-  if (!PyCallable_Check(callback)) {
-    PyErr_SetString(PyExc_TypeError, "callback must be callable");
+  if (init_input(self, KIND_ESTIMATE, pointer, callback,
+                 ROSIDL_GET_MSG_TYPE_SUPPORT(bhm_msgs, msg, SocEstimate), input_topic, input_qos))
     return -1;
-  }
-  rmw_qos_profile_t in_qos;
-  if (parse_qos(input_qos, &in_qos)) return -1;
-  self->node = (rcl_node_t *)(uintptr_t)pointer;
-  if (!rcl_node_is_valid(self->node)) {
-    rcl_reset_error();
-    PyErr_SetString(PyExc_ValueError, "node_pointer is not a valid rcl node");
-    return -1;
-  }
-  self->kind = KIND_ESTIMATE;
-  Py_INCREF(callback);
-  Py_XSETREF(self->callback, callback);
-  sensor_msgs__msg__BatteryState__init(&self->in);
-  bhm_msgs__msg__SocEstimate__init(&self->estimate_in);
-  sensor_msgs__msg__BatteryState__init(&self->state_out);
-  bhm_msgs__msg__SocEstimate__init(&self->soc_out);
-  self->entities |= E_MSGS;
-  rcl_subscription_options_t sub_options = rcl_subscription_get_default_options();
-  sub_options.qos = in_qos;
-  self->sub = rcl_get_zero_initialized_subscription();
-  if (rcl_subscription_init(&self->sub, self->node,
-                            ROSIDL_GET_MSG_TYPE_SUPPORT(bhm_msgs, msg, SocEstimate), input_topic,
-                            &sub_options) != RCL_RET_OK) {
-    rcl_error("rcl_subscription_init");
-    release(self);
-    return -1;
-  }
-  self->entities |= E_SUB;
   if (init_waiting(self)) {
     release(self);
     return -1;

@@ -141,7 +141,7 @@ EXECUTORS = ('single_threaded', 'events')
 EXECUTOR_PARAM = Param(
     'executor', 'single_threaded',
     "rclpy executor: single_threaded, or events (rclpy's experimental C++ EventsExecutor: "
-    'about half the CPU per message, for high sample rates)')
+    'about half the CPU per message of an rclpy subscription, for high sample rates)')
 
 
 SAMPLE_PATHS = ('rcl', 'rclpy')

@@ -22,7 +22,12 @@ from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
 
 def time_to_s(stamp: Time) -> float:
     """Seconds of a `builtin_interfaces/Time`."""
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+    return stamp_s(stamp.sec, stamp.nanosec)
+
+
+def stamp_s(sec: int, nanosec: int) -> float:
+    """Seconds of a stamp given as its two fields."""
+    return float(sec) + 1e-9 * float(nanosec)
 
 
 def s_to_time(t_s: float) -> Time:
@@ -50,7 +55,7 @@ def sample_from_battery_state(msg: BatteryState) -> Sample:
 def sample_from_numbers(sec: int, nanosec: int, voltage: float, current: float,
                         temperature: float) -> Sample:
     """Core sample from a BatteryState's stamp and numbers as they are (ROS current sign)."""
-    return Sample(t_s=float(sec) + 1e-9 * float(nanosec), voltage_v=float(voltage),
+    return Sample(t_s=stamp_s(sec, nanosec), voltage_v=float(voltage),
                   current_a=-float(current), temperature_c=float(temperature))
 
 
@@ -144,7 +149,7 @@ def soc_estimate_from_numbers(sec: int, nanosec: int, soc: float, soc_std: float
         text = f'SocEstimate has {n} states and {cov.size} covariance values (expected n and n^2)'
         raise ValueError(text)
     return SocEstimate(
-        t_s=float(sec) + 1e-9 * float(nanosec), soc=float(soc), soc_std=float(soc_std),
+        t_s=stamp_s(sec, nanosec), soc=float(soc), soc_std=float(soc_std),
         state=np.asarray(state, dtype=float), covariance=cov.reshape(n, n),
         voltage_v=float(voltage_v), current_a=float(discharge_current_a),
         voltage_pred_v=float(voltage_pred_v), innovation_v=float(innovation_v),

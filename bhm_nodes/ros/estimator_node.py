@@ -90,14 +90,14 @@ class EstimatorNode(Node):
         self.last_skip = ''
         self.last = None
         self.last_wall = math.nan
-        # One output message of each kind, filled for every sample (publish copies it):
-        # cheaper than building new ones hundreds of times a second.
-        self.soc_out = SocEstimateMsg()
-        self.state_out = BatteryState()
         # Last: samples may arrive (on another thread, for rcl) as soon as this is made.
         if p['sample_path'] == 'rcl':
             self.sample_loop = self._start_sample_loop()
         if self.sample_loop is None:
+            # One output message of each kind, filled for every sample (publish copies it):
+            # cheaper than building new ones hundreds of times a second.
+            self.soc_out = SocEstimateMsg()
+            self.state_out = BatteryState()
             self.soc_pub = self.create_publisher(SocEstimateMsg, 'bhm/soc', OUTPUT_QOS)
             self.state_pub = self.create_publisher(BatteryState, 'bhm/battery_state',
                                                    OUTPUT_QOS)

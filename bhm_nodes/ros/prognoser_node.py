@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -116,30 +116,17 @@ class PrognoserNode(Node):
 
     def on_soc(self, msg: SocEstimateMsg) -> None:
         """sample_path rclpy: one estimate message in."""
-        try:
-            estimate = conv.soc_estimate_from_msg(msg)
-        except Exception as err:  # a callback must never kill the spin loop
-            self._error('estimate dropped', err)
-            return
-        self.process(estimate)
+        self.process(conv.soc_estimate_from_msg, msg)
 
     def on_estimate(self, *fields: Any) -> None:
         """sample_path rcl: the fields of one SocEstimate in (see `_sample_loop.EstimateLoop`)."""
-        try:
-            estimate = conv.soc_estimate_from_numbers(*fields)
-        except Exception as err:  # a callback must never kill the intake thread
-            self._error('estimate dropped', err)
-            return
-        self.process(estimate)
+        self.process(conv.soc_estimate_from_numbers, *fields)
 
-    def _error(self, what: str, err: Exception) -> None:
-        self.last_error = f'{type(err).__name__}: {err}'
-        if self.error_throttle.ready():
-            self.get_logger().error(f'{what} after an error: {self.last_error}')
-
-    def process(self, estimate: SocEstimate) -> None:
-        """One estimate in; the predictions due at its stamp out (both sample paths)."""
+    def process(self, convert: Callable[..., SocEstimate], *message: Any) -> None:
+        """One estimate in (`convert(*message)`), the predictions due at its stamp out: both
+        sample paths."""
         try:
+            estimate = convert(*message)
             self.warnings.update_soc(estimate.soc)
             predictions = self.prognoser.update(estimate)
             for pred in predictions:   # the first method's RUL drives the warning
@@ -152,8 +139,10 @@ class PrognoserNode(Node):
                     soc_floor=self.prognoser.soc_floor, warning=self.warnings.level,
                     warning_message=self.warnings.message))
                 self.n_predictions += 1
-        except Exception as err:  # a callback must never kill the spin loop
-            self._error('estimate dropped', err)
+        except Exception as err:  # a callback must never kill the spin loop or intake thread
+            self.last_error = f'{type(err).__name__}: {err}'
+            if self.error_throttle.ready():
+                self.get_logger().error(f'estimate dropped after an error: {self.last_error}')
 
     def publish_diagnostics(self) -> None:
         """One status for this battery: RUL level and whether predictions flow."""

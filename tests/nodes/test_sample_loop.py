@@ -24,14 +24,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.ros.common import OUTPUT_QOS, SENSOR_QOS
+from bhm_nodes.ros.common import qos_numbers as qos
 
 _sample_loop = pytest.importorskip('bhm_nodes.ros._sample_loop',
                                    reason="the C extension is built by 'make setup'")
-
-
-def qos(profile: QoSProfile) -> tuple[int, int, int, int]:
-    return (int(profile.history), int(profile.depth), int(profile.reliability),
-            int(profile.durability))
 
 
 @pytest.fixture
