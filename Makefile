@@ -37,18 +37,19 @@ $(VENV)/.stamp-msgs: $(MSG_FILES) $(VENV)/.stamp-deps
 	    || { tail -50 $(MSG_BUILD)/make.log; exit 1; }
 	touch $@
 
-# The C extension (bhm_nodes/ros/_sample_loop.c) is built twice: into the venv by pip, and in
-# place for the tests and tools that run the checkout's sources (pytest puts them first).
-# The extension is optional for pip (a machine that cannot build it still gets the package, its
-# nodes falling back to rclpy), not here: both builds are checked.
+# The C extensions (bhm_nodes/ros/_sample_loop.c, bhm_nodes/core/_fast_tracker.c) are built
+# twice: into the venv by pip, and in place for the tests and tools that run the checkout's
+# sources (pytest puts them first). They are optional for pip (a machine that cannot build them
+# still gets the package: the nodes fall back to rclpy, the tracker to its Python path), not
+# here: both builds are checked.
 $(VENV)/.stamp-pkg: $(PKG_FILES) $(VENV)/.stamp-msgs
 	$(ROS_ENV) $(PIP) install --quiet --no-deps --no-build-isolation .
 	$(ROS_ENV) $(PY) setup.py --quiet build_ext --inplace --build-temp build/ext >build/ext.log 2>&1 \
 	    || { cat build/ext.log; exit 1; }
-	cd /tmp && $(abspath $(PY)) -c 'import bhm_nodes.ros._sample_loop' \
-	    || { echo 'error: the C extension bhm_nodes.ros._sample_loop was not built'; cat $(CURDIR)/build/ext.log; exit 1; }
-	$(PY) -c 'import bhm_nodes.ros._sample_loop' \
-	    || { echo 'error: the in-place C extension was not built'; cat build/ext.log; exit 1; }
+	cd /tmp && $(abspath $(PY)) -c 'import bhm_nodes.ros._sample_loop, bhm_nodes.core._fast_tracker' \
+	    || { echo 'error: the C extensions were not built into the venv'; cat $(CURDIR)/build/ext.log; exit 1; }
+	$(PY) -c 'import bhm_nodes.ros._sample_loop, bhm_nodes.core._fast_tracker' \
+	    || { echo 'error: the in-place C extensions were not built'; cat build/ext.log; exit 1; }
 	rm -rf build/lib build/bdist* bhm_nodes.egg-info
 	touch $@
 

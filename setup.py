@@ -45,18 +45,30 @@ def sample_loop_extension() -> Extension:
     # and use their rclpy sample path (`make setup` checks that it was built).
     return Extension(
         f'{PACKAGE}.ros._sample_loop', sources=[f'{PACKAGE}/ros/_sample_loop.c'],
-        include_dirs=includes, library_dirs=libs, runtime_library_dirs=libs,
+        depends=[f'{PACKAGE}/core/fast_tracker_api.h'],
+        include_dirs=includes + [f'{PACKAGE}/core'], library_dirs=libs,
+        runtime_library_dirs=libs,
         libraries=['rcl', 'rcutils', 'rmw', 'rosidl_runtime_c',
                    'sensor_msgs__rosidl_typesupport_c', 'sensor_msgs__rosidl_generator_c',
                    'bhm_msgs__rosidl_typesupport_c', 'bhm_msgs__rosidl_generator_c'],
         extra_compile_args=['-O2', '-Wall', '-Wno-missing-field-initializers'], optional=True)
 
 
+def fast_tracker_extension() -> Extension:
+    # No ROS: the numerical core's ordinary sample (bhm_nodes/core/_fast_tracker.c). Products
+    # and sums are not contracted into FMAs, so it computes what the Python float filters do.
+    # Optional: without it, SocTracker runs every sample through its Python path.
+    return Extension(
+        f'{PACKAGE}.core._fast_tracker', sources=[f'{PACKAGE}/core/_fast_tracker.c'],
+        depends=[f'{PACKAGE}/core/fast_tracker_api.h'],
+        extra_compile_args=['-O2', '-Wall', '-ffp-contract=off'], optional=True)
+
+
 setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(include=[PACKAGE, f'{PACKAGE}.*']),
-    ext_modules=[sample_loop_extension()],
+    ext_modules=[sample_loop_extension(), fast_tracker_extension()],
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),

@@ -27,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cache
 import math
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -443,6 +443,28 @@ class _OnFloats(_Estimator):
     def snapshot(self) -> tuple[float, float, FloatArray, FloatArray]:
         """Return `(soc, soc_std, x, p)`, the state and covariance as new arrays."""
         return self.soc, self.soc_std, np.array(self._xf), np.array(self._pf)
+
+    def float_state(self) -> tuple[tuple[float, ...], tuple[tuple[float, ...], ...]]:
+        """The state and covariance as they are kept: a tuple, a tuple of row tuples."""
+        return self._xf, self._pf
+
+    def set_float_state(self, x: tuple[float, ...], p: tuple[tuple[float, ...], ...]) -> None:
+        """Take a state and covariance as `float_state` gives them (as they are, unchecked)."""
+        self._xf, self._pf = x, p
+
+    def fast_spec(self) -> tuple[object, ...] | None:
+        """The filter for `bhm_nodes.core._fast_tracker` (with its model's `fast_spec`):
+        `(filter, ocv, r0, branches, eta, capacity_c, q_density, r_v2, current_std_a, charge_c,
+        soc_gradient)`, or None when it or its model is not exactly one the C step computes."""
+        kind = {FloatExtendedKalmanFilter: 'ekf', FloatCoulombCounter: 'cc'}.get(type(self))
+        model_spec = getattr(self.model, 'fast_spec', None)
+        spec = model_spec() if kind is not None and model_spec is not None else None
+        if spec is None:
+            return None
+        model: Any = self.model
+        return (kind, *spec, float(model.coulombic_efficiency), float(model.capacity_c),
+                self._q_floats, self._r_v2, float(self._current_std), self._charge_c,
+                tuple(self._floats.soc_gradient_floats(self._xf)))
 
     def _process_noise_floats(self, dt_s: float,
                               x: tuple[float, ...]) -> tuple[tuple[float, ...], ...]:

@@ -37,7 +37,7 @@ from typing import Any, Callable, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bhm_nodes.core.ocv import OcvCurve, interp_at, segment_slope_at
+from bhm_nodes.core.ocv import OcvCurve, PolynomialOcv, TableOcv, interp_at, segment_slope_at
 
 FloatArray = NDArray[np.float64]
 
@@ -347,6 +347,11 @@ class _SocTable:
         knots, _, slopes = self._knots
         return segment_slope_at(soc, knots, slopes)
 
+    def fast_spec(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """The table for `bhm_nodes.core._fast_tracker`: `(breakpoints, values, slopes)`,
+        `((), (value,), ())` for a constant."""
+        return ((), (self._const,), ()) if self.is_constant else self._knots
+
 
 def _tables(breakpoints: tuple[float, ...] | None,
             **params: tuple[float, ...]) -> dict[str, _SocTable]:
@@ -506,6 +511,10 @@ def _scalar_ocv(ocv: OcvCurve) -> tuple[Callable[[float], float], Callable[[floa
     return voltage_at, slope_at
 
 
+# The curves `_fast_tracker` evaluates as their `voltage_at` and `slope_at` do.
+_FAST_OCVS = (PolynomialOcv, TableOcv)
+
+
 def _check_state(x: ArrayLike, n: int) -> FloatArray:
     arr = np.asarray(x, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != n:
@@ -635,6 +644,18 @@ class _SocFirstState(_OneFromFloats):
             return (1.0, *state[1:])
         return state
 
+    def _branch_tables(self) -> tuple[tuple[_SocTable, _SocTable], ...]:
+        """The (r, c) tables of the RC branches, in the order of their states."""
+        raise NotImplementedError
+
+    def fast_spec(self) -> tuple[object, object, tuple[object, ...]] | None:
+        """`(ocv, r0, branches)` for `bhm_nodes.core._fast_tracker`, or None when the model or
+        its curve is not exactly one it computes (a subclass may change the arithmetic)."""
+        if type(self) not in (TheveninModel, Rc2Model) or type(self.ocv) not in _FAST_OCVS:
+            return None
+        return (self.ocv.fast_spec(), self._r0.fast_spec(),   # type: ignore[attr-defined]
+                tuple((r.fast_spec(), c.fast_spec()) for r, c in self._branch_tables()))
+
 
 # --- Thevenin 1RC --------------------------------------------------------------------------------
 
@@ -748,6 +769,9 @@ class TheveninModel(_SocFirstState):
     def _voltage_floats(self, s: float, up: float, i: float) -> float:
         """`voltage` of one state on floats (the same operations)."""
         return self._ocv_at(s) - up - self._r0.value_at(s) * i
+
+    def _branch_tables(self) -> tuple[tuple[_SocTable, _SocTable], ...]:
+        return ((self._rp, self._cp),)
 
     def _source(self, x: FloatArray) -> FloatArray:
         """`e = OCV(soc) - up` of a validated state (the voltage is `e - r0 * i`)."""
@@ -921,6 +945,9 @@ class Rc2Model(_SocFirstState):
     def _voltage_floats(self, s: float, v1: float, v2: float, i: float) -> float:
         """`voltage` of one state on floats (the same operations)."""
         return self._ocv_at(s) - v1 - v2 - self._r0.value_at(s) * i
+
+    def _branch_tables(self) -> tuple[tuple[_SocTable, _SocTable], ...]:
+        return ((self._r1, self._c1), (self._r2, self._c2))
 
     def _source(self, x: FloatArray) -> FloatArray:
         """`e = OCV(soc) - v1 - v2` of a validated state (the voltage is `e - r0 * i`)."""

@@ -157,6 +157,10 @@ class PolynomialOcv:
         """Return the SOC whose OCV is `voltage_v`, clipped to [0, 1]."""
         return _invert_monotone(self, voltage_v)
 
+    def fast_spec(self) -> tuple[object, ...]:
+        """The curve for `bhm_nodes.core._fast_tracker`: its Horner coefficients."""
+        return ('polynomial', (self._coef[0], *self._coef[1]), (self._dcoef[0], *self._dcoef[1]))
+
 
 @dataclass(frozen=True)
 class TableOcv:
@@ -220,3 +224,7 @@ class TableOcv:
         """Return the SOC whose OCV is `voltage_v`, clipped to the table."""
         v = self._volts * self.scale
         return np.interp(np.asarray(voltage_v, dtype=float), v, self._soc)
+
+    def fast_spec(self) -> tuple[object, ...]:
+        """The curve for `bhm_nodes.core._fast_tracker`: its knots, slopes and scale."""
+        return ('table', *self._knots, float(self.scale))

@@ -6,14 +6,18 @@ step's current (the mean of the two samples bounding it), steps the estimator, a
 `SocEstimate` or the reason the sample was skipped. The ROS node and the offline evaluator both
 call it, so a replayed bag and a live battery are processed the same way.
 
-It runs once per sample, up to hundreds of times a second, so its own work is kept to plain
-float arithmetic: the estimator hands over its SOC, uncertainty and copies of its state in one
-call (`snapshot`, without numpy on the float filters).
+It runs once per sample, up to hundreds of times a second. The ordinary sample (the filter
+running, the sample good, no gap, no divergence) of an EKF or Coulomb counter on a Thevenin or
+2RC model goes through `bhm_nodes.core._fast_tracker`, the same step in C (the estimator's C
+sample loop calls it without Python); every other sample, and every other filter, takes the
+Python path below, which is the reference. The state moves between the two only when the path
+changes (`FastTracker.load` and `dump`).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +25,11 @@ from numpy.typing import NDArray
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.estimators import Estimator, StepResult, make_estimator
 from bhm_nodes.core.models import BatteryModel
+
+try:
+    from bhm_nodes.core._fast_tracker import FastTracker
+except ImportError:   # an optional extension (setup.py): without it, all samples take Python
+    FastTracker = None
 
 FloatArray = NDArray[np.float64]
 
@@ -141,10 +150,11 @@ def state_from_voltage(model: BatteryModel, voltage_v: float, current_a: float,
 class SocTracker:
     """Runs one estimator over a stream of samples, refusing the bad ones."""
 
-    def __init__(self, battery: Battery, config: TrackerConfig) -> None:
+    def __init__(self, battery: Battery, config: TrackerConfig, *, fast: bool = True) -> None:
+        """`fast=False` keeps every sample on the Python path (for comparisons)."""
         self.battery = battery
         self.config = config
-        self.estimator = make_estimator(config.estimator, battery.model, battery.tuning)
+        self._estimator = make_estimator(config.estimator, battery.model, battery.tuning)
         self._last: Sample | None = None
         self._nis = 0.0
         self._mean_current = 0.0   # moving average of the current (time constant 30 s)
@@ -158,11 +168,36 @@ class SocTracker:
         # Voltages beyond these cannot come from this battery: wrong unit or a broken sensor.
         self._v_low = 0.5 * battery.v_eod_v
         self._v_high = 1.25 * battery.v_max_v
+        # The C step of the ordinary sample, None where it does not apply or is not built.
+        self.core = self._fast_core() if fast else None
+
+    def _fast_core(self) -> Any:
+        fast_spec = getattr(self._estimator, 'fast_spec', None)
+        spec = fast_spec() if FastTracker is not None and fast_spec is not None else None
+        if spec is None:
+            return None
+        cfg = self.config
+        return FastTracker(*spec, self._v_low, self._v_high, cfg.max_gap_s, cfg.divergence_tau_s,
+                           cfg.divergence_nis)
+
+    @property
+    def estimator(self) -> Estimator:
+        """The estimator, its state up to date (the C step hands it back: the next sample
+        then takes the Python path, which gives it to the C step again)."""
+        self._take_from_core()
+        return self._estimator
+
+    @estimator.setter
+    def estimator(self, value: Estimator) -> None:
+        self._take_from_core()
+        if value is not self._estimator:   # the C step was made for the one it has
+            self.core = None
+        self._estimator = value
 
     @property
     def model(self) -> BatteryModel:
         """The model the estimator filters: the battery's, augmented for a joint estimator."""
-        return self.estimator.model
+        return self._estimator.model
 
     @property
     def initialized(self) -> bool:
@@ -171,6 +206,7 @@ class SocTracker:
 
     def check(self, sample: Sample) -> str:
         """Return why `sample` cannot be used, or '' when it can."""
+        self._take_from_core()
         isfinite = math.isfinite
         if not (isfinite(sample.t_s) and isfinite(sample.voltage_v)
                 and isfinite(sample.current_a)):
@@ -187,11 +223,41 @@ class SocTracker:
 
     def update(self, sample: Sample) -> SocEstimate | Skipped:
         """Process one sample; return the new estimate or why the sample was skipped."""
+        core = self.core
+        if core is None:
+            return self._update(sample)
+        if core.active:
+            answer = core.step(sample.t_s, sample.voltage_v, sample.current_a)
+            if answer is not None:
+                soc, soc_std, x, p, v_pred, innovation, innovation_std = answer
+                return SocEstimate(sample.t_s, soc, soc_std, np.array(x), np.array(p),
+                                   sample.voltage_v, sample.current_a, v_pred, innovation,
+                                   innovation_std)
+            self._take_from_core()
+        result = self._update(sample)
+        if self._last is not None and self._rival is None:
+            x, p = self._estimator.float_state()   # type: ignore[attr-defined]
+            last = self._last
+            core.load(x, p, last.t_s, last.voltage_v, last.current_a, self._mean_current,
+                      self._nis)
+        return result
+
+    def _take_from_core(self) -> None:
+        """Bring the state back from the C step, if it has it."""
+        core = self.core
+        if core is None or not core.active:
+            return
+        x, p, last_t, last_v, last_i, self._mean_current, self._nis = core.dump()
+        self._estimator.set_float_state(x, p)   # type: ignore[attr-defined]
+        self._last = Sample(last_t, last_v, last_i)
+
+    def _update(self, sample: Sample) -> SocEstimate | Skipped:
+        """`update` on the Python path."""
         reason = self.check(sample)
         if reason:
             return Skipped(sample.t_s, reason)
         model = self.model
-        est = self.estimator
+        est = self._estimator
         if self._last is None:
             self._mean_current = sample.current_a
             if self.config.initial_soc is None:
@@ -207,7 +273,7 @@ class SocTracker:
         result = est.step(dt, current, sample.voltage_v, sample.current_a)
         if self._rival is not None:
             result = self._weigh_hypotheses(sample, dt, current, result)
-            est = self.estimator
+            est = self._estimator
         self._last = sample
         status, message = STATUS_OK, ''
         if dt > self.config.max_gap_s:
@@ -256,7 +322,7 @@ class SocTracker:
                 self._scores[k] += ((r.innovation_v / r.innovation_std_v) ** 2
                                     + 2.0 * math.log(r.innovation_std_v))
         if self._scores[1] < self._scores[0]:   # the settled hypothesis leads: follow it
-            self.estimator, self._rival = self._rival, self.estimator
+            self._estimator, self._rival = self._rival, self._estimator
             self._scores.reverse()
             result = rival
             self.start_hypothesis = ('settled' if self.start_hypothesis == 'rested'
@@ -268,15 +334,15 @@ class SocTracker:
     def _initialize(self, sample: Sample, x0: FloatArray, status: int,
                     message: str) -> SocEstimate:
         model = self.model
-        self.estimator.reset(x0)
+        self._estimator.reset(x0)
         self._last = sample
         self._nis = 0.0
-        v_pred = float(model.voltage(self.estimator.x, sample.current_a))
+        v_pred = float(model.voltage(self._estimator.x, sample.current_a))
         return self._estimate(sample, v_pred, sample.voltage_v - v_pred, 0.0, status, message)
 
     def _estimate(self, sample: Sample, v_pred: float, innovation: float, innovation_std: float,
                   status: int, message: str) -> SocEstimate:
-        soc, soc_std, state, covariance = self.estimator.snapshot()
+        soc, soc_std, state, covariance = self._estimator.snapshot()
         # By position, in the order of the fields: a microsecond less than by keyword.
         return SocEstimate(sample.t_s, soc, soc_std, state, covariance, sample.voltage_v,
                            sample.current_a, v_pred, innovation, innovation_std, status, message)
