@@ -51,6 +51,15 @@ class LevelWithHysteresis:
                       else LEVEL_LOW if value < warn_line else LEVEL_NONE)
         return self.level
 
+    def band(self) -> tuple[float, float]:
+        """`(lo, hi)`: `update(v)` keeps the present level for exactly the `v` in [lo, hi)."""
+        th = self.thresholds
+        if self.level >= LEVEL_CRITICAL:
+            return -math.inf, th.critical + th.hysteresis
+        if self.level == LEVEL_LOW:
+            return th.critical, th.warn + th.hysteresis
+        return th.warn, math.inf
+
 
 RUL_STATISTICS = ('mean', 'lower')
 

@@ -28,6 +28,14 @@
  * voltage_v, discharge_current_a, voltage_pred_v, innovation_v, innovation_std_v, status,
  * status_message, state, covariance)` (tuples of floats), publishing nothing.
  *
+ * `loop.set_fast(core, capacity_ah)` gives it the tracker's C step (bhm_nodes.core._fast_tracker):
+ * each sample goes to it first, without Python, and only the samples it declines go to the
+ * callback. The callback's node keeps the loop told of what the outputs need of it:
+ * `set_soc_level(level, lo, hi)` (a sample whose SOC leaves [lo, hi) goes to the callback, which
+ * updates the level) and `set_rul_warning(level, until)` (the prognoser's warning, holding until
+ * the time.monotonic() `until`). `counts()` says how many samples took the fast path, and
+ * `last_fast_time()` when the last did (time.monotonic(), None before the first).
+ *
  * The Python work runs on the loop's own thread, woken by the rmw's new-message callback. Not
  * inside that callback: it runs on Fast DDS's receiving thread, which an rclpy call creating or
  * destroying an entity waits for while holding the GIL (rclpy does that when `use_sim_time`
@@ -36,6 +44,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <pthread.h>
+#include <math.h>
 #include <string.h>
 #include <time.h>
 
@@ -45,6 +54,8 @@
 #include <rosidl_runtime_c/primitives_sequence_functions.h>
 #include <sensor_msgs/msg/battery_state.h>
 #include <bhm_msgs/msg/soc_estimate.h>
+
+#include "fast_tracker_api.h"
 
 typedef struct {
   PyObject_HEAD
@@ -71,6 +82,20 @@ typedef struct {
   sensor_msgs__msg__BatteryState state_out;
   bhm_msgs__msg__SocEstimate soc_out;
   unsigned long long n_taken, n_published, n_errors;
+  /* The fast path (set_fast): SocTracker's C step, called here without Python, and what the
+   * outputs need of the node: its SOC level with the band of SOC that keeps it, the
+   * prognoser's warning and until when it holds (CLOCK_MONOTONIC, s), the capacity. Guarded by
+   * fast_mutex (set from Python threads, read by the loop's). */
+  pthread_mutex_t fast_mutex;
+  PyObject *fast_core;
+  const bhm_fast_api *fast_api;
+  int soc_level;
+  double soc_lo, soc_hi;
+  int rul_level;
+  double rul_until_s;
+  double capacity_ah;
+  unsigned long long n_fast;
+  double last_fast_s;
 } SampleLoop;
 
 /* Clean-up calls whose failure leaves nothing to do but go on. */
@@ -271,6 +296,16 @@ static int init_waiting(SampleLoop *self) {
   return 0;
 }
 
+/* A float64 sequence field set to `n` values; 0 when out of memory. */
+static int set_doubles(rosidl_runtime_c__double__Sequence *seq, const double *values, size_t n) {
+  if (seq->size != n) {
+    rosidl_runtime_c__double__Sequence__fini(seq);
+    if (!rosidl_runtime_c__double__Sequence__init(seq, n)) return 0;
+  }
+  if (n) memcpy(seq->data, values, n * sizeof(double));
+  return 1;
+}
+
 /* Fill the outputs from the callback's answer; 1 = publish, 0 = nothing to publish, -1 = error
  * (a Python exception is set). Called with the GIL held. */
 static int fill_outputs(SampleLoop *self, PyObject *answer) {
@@ -303,12 +338,8 @@ static int fill_outputs(SampleLoop *self, PyObject *answer) {
     if (PyObject_GetBuffer(arrays[k], &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
     int ok = view.itemsize == sizeof(double) && view.format && strcmp(view.format, "d") == 0;
     if (ok) {
-      size_t n = (size_t)(view.len / (Py_ssize_t)sizeof(double));
-      if (n != targets[k]->size) {
-        rosidl_runtime_c__double__Sequence__fini(targets[k]);
-        ok = rosidl_runtime_c__double__Sequence__init(targets[k], n);
-      }
-      if (ok && n) memcpy(targets[k]->data, view.buf, n * sizeof(double));
+      ok = set_doubles(targets[k], (const double *)view.buf,
+                       (size_t)(view.len / (Py_ssize_t)sizeof(double)));
       if (!ok) PyErr_NoMemory();
     } else {
       PyErr_SetString(PyExc_TypeError, "state and covariance must be float64 buffers");
@@ -355,9 +386,110 @@ static void report_error(void) {
   PyErr_PrintEx(0);
 }
 
+static double monotonic_s(void) {
+  struct timespec now;
+  clock_gettime(CLOCK_MONOTONIC, &now);
+  return (double)now.tv_sec + 1e-9 * (double)now.tv_nsec;
+}
+
+/* conversions.power_supply_health */
+static uint8_t power_supply_health(int level, int source) {
+  if (source != sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_UNKNOWN &&
+      source != sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_GOOD)
+    return (uint8_t)source;
+  if (level >= 2) return sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_DEAD;
+  if (level == 1) return sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_UNSPEC_FAILURE;
+  return sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_GOOD;
+}
+
+/* Python's min(max(v, 0.0), 1.0) */
+static double clip01(double v) {
+  v = 0.0 > v ? 0.0 : v;
+  return 1.0 < v ? 1.0 : v;
+}
+
+/* The outputs of a sample the C step took, as on_sample's answer would fill them
+ * (conversions.soc_estimate_fields and battery_state_fields); 0 when out of memory. */
+static int fill_fast_outputs(SampleLoop *self, const bhm_fast_result *res, double v, double i,
+                             int level) {
+  const sensor_msgs__msg__BatteryState *in = &self->in;
+  bhm_msgs__msg__SocEstimate *out = &self->soc_out;
+  double soc = res->soc, sd = res->soc_std, cap = self->capacity_ah;
+  out->soc = soc;
+  out->soc_std = sd;
+  out->soc_lower = clip01(soc - 2.0 * sd);
+  out->soc_upper = clip01(soc + 2.0 * sd);
+  out->charge_ah = soc * cap;
+  out->capacity_ah = cap;
+  out->voltage_v = v;
+  out->discharge_current_a = i;
+  out->power_w = v * i;
+  out->voltage_pred_v = res->voltage_pred_v;
+  out->innovation_v = res->innovation_v;
+  out->innovation_std_v = res->innovation_std_v;
+  size_t n = (size_t)res->n;
+  if (!set_doubles(&out->state, res->x, n) || !set_doubles(&out->covariance, res->p, n * n))
+    return 0;
+  out->status = 0;
+  if (out->status_message.size && !rosidl_runtime_c__String__assign(&out->status_message, ""))
+    return 0;
+  out->header.stamp = in->header.stamp;
+  sensor_msgs__msg__BatteryState *st = &self->state_out;
+  if (!sensor_msgs__msg__BatteryState__copy(in, st)) return 0;
+  st->percentage = (float)soc;
+  st->capacity = (float)cap;
+  st->charge = (float)(soc * cap);
+  st->design_capacity = isnan(in->design_capacity) ? (float)cap : in->design_capacity;
+  st->power_supply_health = power_supply_health(level, (int)in->power_supply_health);
+  return 1;
+}
+
+/* The sample through the C step: 1 = taken (outputs filled), 0 = for the callback, -1 = taken
+ * but its outputs could not be filled. No GIL needed. */
+static int fast_sample(SampleLoop *self) {
+  const sensor_msgs__msg__BatteryState *in = &self->in;
+  int done = 0;
+  pthread_mutex_lock(&self->fast_mutex);
+  if (self->fast_core) {
+    /* The numbers on_sample would get: conversions.sample_from_numbers */
+    double t = (double)in->header.stamp.sec + 1e-9 * (double)in->header.stamp.nanosec;
+    double v = (double)in->voltage, i = -(double)in->current;
+    bhm_fast_result res;
+    done = self->fast_api->step(self->fast_core, t, v, i, self->soc_lo, self->soc_hi, &res);
+    if (done) {
+      double now = monotonic_s();
+      int level = self->soc_level;
+      if (now <= self->rul_until_s && self->rul_level > level) level = self->rul_level;
+      self->n_fast++;
+      self->last_fast_s = now;
+      if (!fill_fast_outputs(self, &res, v, i, level)) done = -1;
+    }
+  }
+  pthread_mutex_unlock(&self->fast_mutex);
+  return done;
+}
+
+static void publish_outputs(SampleLoop *self) {
+  if (rcl_publish(&self->soc_pub, &self->soc_out, NULL) != RCL_RET_OK ||
+      rcl_publish(&self->state_pub, &self->state_out, NULL) != RCL_RET_OK) {
+    self->n_errors++;
+    rcl_reset_error();
+    return;
+  }
+  self->n_published++;
+}
+
 /* Called without the GIL, with this thread's own Python thread state. */
 static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
   const sensor_msgs__msg__BatteryState *in = &self->in;
+  int fast = fast_sample(self);
+  if (fast) {
+    if (fast > 0)
+      publish_outputs(self);
+    else
+      self->n_errors++;
+    return;
+  }
   PyEval_RestoreThread(thread_state);
   PyObject *answer = PyObject_CallFunction(
       self->callback, "iIdddid", (int)in->header.stamp.sec, (unsigned int)in->header.stamp.nanosec,
@@ -370,14 +502,7 @@ static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
     report_error();
   }
   (void)PyEval_SaveThread();
-  if (publish <= 0) return;
-  if (rcl_publish(&self->soc_pub, &self->soc_out, NULL) != RCL_RET_OK ||
-      rcl_publish(&self->state_pub, &self->state_out, NULL) != RCL_RET_OK) {
-    self->n_errors++;
-    rcl_reset_error();
-    return;
-  }
-  self->n_published++;
+  if (publish > 0) publish_outputs(self);
 }
 
 /* EstimateLoop: the numbers of one SocEstimate to the callback (its answer is ignored). */
@@ -492,6 +617,9 @@ static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)
   Py_RETURN_NONE;
 }
 
+static void swap_fast_core(SampleLoop *self, PyObject *core, const bhm_fast_api *api,
+                           double capacity_ah);
+
 static void stop_thread(SampleLoop *self) {
   if (!self->running) return;
   pthread_mutex_lock(&self->mutex);
@@ -512,12 +640,98 @@ static void stop_thread(SampleLoop *self) {
 static PyObject *SampleLoop_close(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
   stop_thread(self);
   release(self);
+  swap_fast_core(self, NULL, NULL, 0.0);
   Py_RETURN_NONE;
 }
 
 static PyObject *SampleLoop_counts(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
-  return Py_BuildValue("{s:K,s:K,s:K}", "taken", self->n_taken, "published", self->n_published,
-                       "errors", self->n_errors);
+  return Py_BuildValue("{s:K,s:K,s:K,s:K}", "taken", self->n_taken, "published",
+                       self->n_published, "errors", self->n_errors, "fast", self->n_fast);
+}
+
+static const bhm_fast_api *fast_api(void) {
+  static const bhm_fast_api *api = NULL;
+  if (!api) {
+    api = (const bhm_fast_api *)PyCapsule_Import(BHM_FAST_CAPSULE, 0);
+    if (api && api->version != BHM_FAST_API_VERSION) {
+      PyErr_Format(PyExc_ImportError, "%s has version %d, this loop needs %d", BHM_FAST_CAPSULE,
+                   api->version, BHM_FAST_API_VERSION);
+      api = NULL;
+    }
+  }
+  return api;
+}
+
+/* Swap the fast core (a new reference or NULL); the old one is released after the swap. */
+static void swap_fast_core(SampleLoop *self, PyObject *core, const bhm_fast_api *api,
+                           double capacity_ah) {
+  pthread_mutex_lock(&self->fast_mutex);
+  PyObject *old = self->fast_core;
+  self->fast_core = core;
+  self->fast_api = api;
+  if (core) self->capacity_ah = capacity_ah;
+  pthread_mutex_unlock(&self->fast_mutex);
+  Py_XDECREF(old);
+}
+
+static PyObject *SampleLoop_set_fast(SampleLoop *self, PyObject *args) {
+  PyObject *core;
+  double capacity_ah = NAN;
+  if (!PyArg_ParseTuple(args, "O|d", &core, &capacity_ah)) return NULL;
+  if (self->kind != KIND_SAMPLE) {
+    PyErr_SetString(PyExc_TypeError, "only a SampleLoop has a fast path");
+    return NULL;
+  }
+  if (core == Py_None) {
+    swap_fast_core(self, NULL, NULL, 0.0);
+    Py_RETURN_NONE;
+  }
+  const bhm_fast_api *api = fast_api();
+  if (!api) return NULL;
+  if (!PyObject_TypeCheck(core, api->type)) {
+    PyErr_Format(PyExc_TypeError, "core must be a %s, got %s", api->type->tp_name,
+                 Py_TYPE(core)->tp_name);
+    return NULL;
+  }
+  if (!(isfinite(capacity_ah) && capacity_ah > 0)) {
+    PyErr_SetString(PyExc_ValueError, "capacity_ah must be a positive number");
+    return NULL;
+  }
+  Py_INCREF(core);
+  swap_fast_core(self, core, api, capacity_ah);
+  Py_RETURN_NONE;
+}
+
+static PyObject *SampleLoop_set_soc_level(SampleLoop *self, PyObject *args) {
+  int level;
+  double lo, hi;
+  if (!PyArg_ParseTuple(args, "idd", &level, &lo, &hi)) return NULL;
+  pthread_mutex_lock(&self->fast_mutex);
+  self->soc_level = level;
+  self->soc_lo = lo;
+  self->soc_hi = hi;
+  pthread_mutex_unlock(&self->fast_mutex);
+  Py_RETURN_NONE;
+}
+
+static PyObject *SampleLoop_set_rul_warning(SampleLoop *self, PyObject *args) {
+  int level;
+  double until;
+  if (!PyArg_ParseTuple(args, "id", &level, &until)) return NULL;
+  pthread_mutex_lock(&self->fast_mutex);
+  self->rul_level = level;
+  self->rul_until_s = until;
+  pthread_mutex_unlock(&self->fast_mutex);
+  Py_RETURN_NONE;
+}
+
+static PyObject *SampleLoop_last_fast_time(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
+  pthread_mutex_lock(&self->fast_mutex);
+  unsigned long long n = self->n_fast;
+  double t = self->last_fast_s;
+  pthread_mutex_unlock(&self->fast_mutex);
+  if (!n) Py_RETURN_NONE;
+  return PyFloat_FromDouble(t);
 }
 
 static PyObject *SampleLoop_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
@@ -525,6 +739,10 @@ static PyObject *SampleLoop_new(PyTypeObject *type, PyObject *args, PyObject *kw
   if (self) {
     pthread_mutex_init(&self->mutex, NULL);
     pthread_cond_init(&self->cond, NULL);
+    pthread_mutex_init(&self->fast_mutex, NULL);
+    self->soc_lo = -INFINITY;
+    self->soc_hi = INFINITY;
+    self->rul_until_s = -INFINITY;
   }
   return (PyObject *)self;
 }
@@ -532,8 +750,10 @@ static PyObject *SampleLoop_new(PyTypeObject *type, PyObject *args, PyObject *kw
 static void SampleLoop_dealloc(SampleLoop *self) {
   stop_thread(self);
   release(self);
+  swap_fast_core(self, NULL, NULL, 0.0);
   pthread_cond_destroy(&self->cond);
   pthread_mutex_destroy(&self->mutex);
+  pthread_mutex_destroy(&self->fast_mutex);
   Py_XDECREF(self->callback);
   Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -561,7 +781,15 @@ static PyMethodDef SampleLoop_methods[] = {
     {"close", (PyCFunction)SampleLoop_close, METH_NOARGS,
      "Stop the thread and destroy the subscription and publishers (before the node)."},
     {"counts", (PyCFunction)SampleLoop_counts, METH_NOARGS,
-     "Samples taken, samples published, errors so far."},
+     "Samples taken, samples published, errors, samples through the fast path so far."},
+    {"set_fast", (PyCFunction)SampleLoop_set_fast, METH_VARARGS,
+     "set_fast(core, capacity_ah): samples go to the FastTracker `core` first (None: none)."},
+    {"set_soc_level", (PyCFunction)SampleLoop_set_soc_level, METH_VARARGS,
+     "set_soc_level(level, lo, hi): the node's SOC level, kept while the SOC is in [lo, hi)."},
+    {"set_rul_warning", (PyCFunction)SampleLoop_set_rul_warning, METH_VARARGS,
+     "set_rul_warning(level, until): the prognoser's warning, until time.monotonic() `until`."},
+    {"last_fast_time", (PyCFunction)SampleLoop_last_fast_time, METH_NOARGS,
+     "time.monotonic() of the last sample through the fast path, or None."},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject SampleLoopType = {

@@ -8,9 +8,12 @@ this node's SOC level and the prognoser's RUL warning) and `/diagnostics`. All t
 
 The samples and their two outputs go through `sample_path`: `rcl` (the default) is the C
 extension `bhm_nodes.ros._sample_loop` on this node's rcl handle, which takes each BatteryState
-and publishes the outputs in C on a thread of its own and calls `on_sample` for the numbers; `rclpy` is an rclpy subscription and publishers (half a millisecond more CPU per
-sample). Both run the same `process` on every sample, and rclpy keeps the rest (parameters,
-timers, bhm/eod, diagnostics).
+and publishes the outputs in C on a thread of its own; `rclpy` is an rclpy subscription and
+publishers (half a millisecond more CPU per sample). On `rcl`, the tracker's C step
+(`SocTracker.core`, where the filter has one) takes the ordinary samples without Python, and the
+others go to `on_sample`, which runs `process`, as the rclpy subscription does for every sample;
+the node keeps the loop told of its SOC level and the prognoser's warning, which the outputs
+carry. rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState
 
@@ -88,8 +92,9 @@ class EstimatorNode(Node):
         self.n_used = 0
         self.n_skipped = 0
         self.last_skip = ''
-        self.last = None
+        self.last: SocEstimate | None = None
         self.last_wall = math.nan
+        self.n_fast_seen = 0   # samples of the loop's fast path counted in n_used
         # Last: samples may arrive (on another thread, for rcl) as soon as this is made.
         if p['sample_path'] == 'rcl':
             self.sample_loop = self._start_sample_loop()
@@ -120,7 +125,30 @@ class EstimatorNode(Node):
             qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS), self.battery_id,
             self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
         loop.start()
+        core = self.tracker.core
+        if core is not None:
+            loop.set_fast(core, self.battery.capacity_ah)
+            loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
+            loop.set_rul_warning(0, -math.inf)
         return loop
+
+    def _catch_up(self) -> None:
+        """Count in the samples the loop's fast path took since the last call, and take the
+        latest estimate if it is theirs."""
+        loop, core = self.sample_loop, self.tracker.core
+        if loop is None or core is None:
+            return
+        n_fast = loop.counts()['fast']
+        if n_fast == self.n_fast_seen:
+            return
+        self.n_used += n_fast - self.n_fast_seen
+        self.n_fast_seen = n_fast
+        last = core.last()
+        if last is not None and (self.last is None or last[0] > self.last.t_s):
+            t_s, voltage_v, current_a, (soc, soc_std, x, p, v_pred, innovation, std) = last
+            self.last = SocEstimate(t_s, soc, soc_std, np.array(x), np.array(p), voltage_v,
+                                    current_a, v_pred, innovation, std)
+            self.last_wall = loop.last_fast_time()
 
     def destroy_node(self) -> None:
         """Stop the C sample path (its entities live on this node's handle), then the node."""
@@ -147,6 +175,8 @@ class EstimatorNode(Node):
             self.last = result
             self.last_wall = time.monotonic()
             self.soc_level.update(result.soc)
+            if self.sample_loop is not None:   # for the samples of its fast path
+                self.sample_loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
             return result
         except Exception as err:  # a callback must never kill the spin loop
             self.n_skipped += 1
@@ -199,6 +229,8 @@ class EstimatorNode(Node):
         """Keep the prognoser's warning (it combines its RUL and SOC levels)."""
         level = int(msg.warning) if int(msg.warning) in (0, LEVEL_LOW, LEVEL_CRITICAL) else 0
         self.eod_warning = (level, str(msg.warning_message), time.monotonic())
+        if self.sample_loop is not None:   # as rul_warning() has it
+            self.sample_loop.set_rul_warning(level, self.eod_warning[2] + self.eod_timeout_s)
 
     def rul_warning(self) -> tuple[int, str]:
         """The prognoser's last warning while it is fresh, else (0, '')."""
@@ -211,9 +243,11 @@ class EstimatorNode(Node):
 
     def publish_diagnostics(self) -> None:
         """One status for this battery: SOC level, filter health, silence."""
+        self._catch_up()
         status, message = STATUS_OK, 'ok'
         values = {'estimator': self.estimator_name, 'samples_used': str(self.n_used),
                   'samples_skipped': str(self.n_skipped), 'last_skip_reason': self.last_skip,
+                  'samples_fast_path': str(self.n_fast_seen),
                   'reinitializations': str(self.tracker.reinitializations)}
         if self.last is None:
             status, message = STATUS_WARN, 'no valid sample yet'

@@ -4,9 +4,12 @@ prognoser publish the same.
 Two estimator processes, one per path, get the same BatteryState samples (a slice of the
 shipped flight with a NaN, a stamp going backwards and a wrong-unit voltage among them, from a
 reliable publisher that keeps them all) and must answer every good sample with the same
-SocEstimate and the same output BatteryState, field for field: both run one `process` per
-sample, only the message handling differs. Likewise two prognosers fed the same estimates (a
-malformed one among them) publish the same predictions.
+SocEstimate and the same output BatteryState, field for field. The rcl path takes most samples
+through the tracker's C step without Python (its diagnostics count them), the rclpy path runs
+`process` on each; SOC thresholds inside the flight's SOC range make the warning level (and
+the health of the output BatteryState) change on the way, with hysteresis, in both. Likewise
+two prognosers fed the same estimates (a malformed one among them) publish the same
+predictions.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import time
 from typing import Any
 
 from bhm_msgs.msg import SocEstimate
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import BatteryState
 
@@ -56,11 +60,15 @@ def differing_fields(a: Any, b: Any) -> list[str]:
 
 
 def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe) -> None:
+    probe.subscribe('/diagnostics', DiagnosticArray)
     for path in PATHS:
         probe.subscribe(f'/{path}/bhm/soc', SocEstimate)
         probe.subscribe(f'/{path}/bhm/battery_state', BatteryState)
-        graph.start(f'estimator_{path}', 'estimator', {'sample_path': path, 'estimator': 'ekf'},
-                    namespace=f'/{path}')
+        # The SOC of this slice falls from 0.985 to 0.953: ok, low, critical on the way.
+        graph.start(f'estimator_{path}', 'estimator',
+                    {'sample_path': path, 'estimator': 'ekf', 'soc_warn': 0.975,
+                     'soc_critical': 0.96, 'soc_hysteresis': 0.002,
+                     'diagnostics_period_s': 0.2}, namespace=f'/{path}')
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
     pubs = [probe.node.create_publisher(BatteryState, f'/{path}/battery/state', qos)
@@ -92,10 +100,22 @@ def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe)
         assert a.header.stamp == conv.s_to_time(s.t_s)
         assert a.serial_number == 'SN-1' and len(a.cell_voltage) == 6
         assert a.header.frame_id == 'pack'
-        assert 0.0 <= a.percentage <= 1.0 and a.power_supply_health == \
-            BatteryState.POWER_SUPPLY_HEALTH_GOOD
+        assert 0.0 <= a.percentage <= 1.0
+    healths = [m.power_supply_health for m in state['rcl']]
+    assert {BatteryState.POWER_SUPPLY_HEALTH_GOOD, BatteryState.POWER_SUPPLY_HEALTH_UNSPEC_FAILURE,
+            BatteryState.POWER_SUPPLY_HEALTH_DEAD} == set(healths)
     # The estimates answer the samples' stamps exactly.
     assert [m.header.stamp for m in soc['rcl']] == [conv.s_to_time(s.t_s) for s in good]
+
+    def fast_samples(path: str) -> int:
+        values = [dict((kv.key, kv.value) for kv in st.values)
+                  for array in probe.get('/diagnostics') for st in array.status
+                  if st.name == f'bhm/{path}/estimator']
+        return max((int(v['samples_fast_path']) for v in values), default=-1)
+
+    # All but the first, the three bad ones and those changing the level: a few dozen at most.
+    assert probe.wait_for(lambda: fast_samples('rcl') > N_GOOD - 60, 10.0), fast_samples('rcl')
+    assert probe.wait_for(lambda: fast_samples('rclpy') == 0, 10.0)
 
 
 def estimates() -> list[Any]:

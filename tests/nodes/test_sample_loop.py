@@ -116,7 +116,7 @@ def test_a_bad_callback_costs_its_sample_only(node: Node) -> None:
         time.sleep(0.3)
     finally:
         loop.close()
-    assert loop.counts() == {'taken': 6, 'published': 2, 'errors': 3}
+    assert loop.counts() == {'taken': 6, 'published': 2, 'errors': 3, 'fast': 0}
     assert [n[:3] for n in seen] == [(1000 + k, 250_000_000, float(v)) for k, v in
                                      enumerate((20.0, 21.0, 22.0, 23.0, 24.0, 25.0))]
     assert seen[0][3] == -10.0 and math.isnan(seen[0][4]) and math.isnan(seen[0][6])
@@ -176,7 +176,7 @@ def test_the_estimate_loop_passes_the_fields_and_survives_a_bad_callback(node: N
         assert wait_for(lambda: loop.counts()['taken'] == 3)
     finally:
         loop.close()
-    assert loop.counts() == {'taken': 3, 'published': 0, 'errors': 1}
+    assert loop.counts() == {'taken': 3, 'published': 0, 'errors': 1, 'fast': 0}
     assert seen[0] == (50, 7, 0.8, 0.01, 23.0, 12.0, 23.1, -0.1, 0.02, 1, 'gap of 6.0 s',
                        (0.8, 0.2), (1e-4, 0.0, 0.0, 2e-4))
     assert [f[0] for f in seen] == [50, 51, 52]
@@ -250,3 +250,90 @@ def test_without_the_extension_the_nodes_take_the_rclpy_path(
             prognoser.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+def test_the_fast_path_takes_ordinary_samples_and_carries_the_warnings(node: Node) -> None:
+    """With a tracker's C step: ordinary samples never reach the callback; the output health
+    follows the node's SOC level and the prognoser's warning while that holds; a sample whose
+    SOC leaves the level's band, and a bad one, go to the callback."""
+    from bhm_nodes.core.battery import load_battery
+    from bhm_nodes.core.tracker import Sample, SocTracker, TrackerConfig
+    from bhm_nodes.paths import packaged_battery_file
+
+    battery = load_battery(packaged_battery_file())
+    tracker = SocTracker(battery, TrackerConfig(initial_soc=0.8))
+    if tracker.core is None:
+        pytest.skip('bhm_nodes.core._fast_tracker is not built')
+    seen: list[float] = []
+
+    def callback(*numbers: Any) -> Any:
+        seen.append(numbers[2])
+        return None
+
+    loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
+                                   'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
+                                   'thevenin', 'ekf', ['soc', 'up_v'])
+    with pytest.raises(TypeError, match='FastTracker'):
+        loop.set_fast(object(), 5.0)
+    with pytest.raises(ValueError, match='capacity'):
+        loop.set_fast(tracker.core, 0.0)
+    v0 = float(battery.model.voltage(battery.model.initial_state(0.8), 10.0))
+    tracker.update(Sample(1000.0, v0, 10.0))   # the first sample: the state goes to C
+    assert tracker.core.active
+    loop.set_fast(tracker.core, battery.capacity_ah)
+    loop.set_soc_level(0, 0.5, math.inf)
+    got: dict[str, list[Any]] = {'soc': [], 'state': []}
+    keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+    node.create_subscription(SocEstimate, '/t1/bhm/soc', got['soc'].append, keep)
+    node.create_subscription(BatteryState, '/t1/bhm/battery_state', got['state'].append, keep)
+    pub = node.create_publisher(BatteryState, '/t1/battery/state', keep)
+    loop.start()
+    k = 0
+
+    def send(voltage: float, health: int = BatteryState.POWER_SUPPLY_HEALTH_UNKNOWN) -> None:
+        nonlocal k
+        k += 1
+        msg = BatteryState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1000, 10_000_000 * k
+        msg.voltage, msg.current, msg.temperature = voltage, -10.0, math.nan
+        msg.design_capacity = math.nan
+        msg.power_supply_health = health
+        pub.publish(msg)
+
+    try:
+        assert wait_for(lambda: pub.get_subscription_count() >= 1
+                        and node.count_publishers('/t1/bhm/soc') >= 1)
+        time.sleep(0.3)
+        expected = []
+        for rul_level, until, source, health in (
+                (0, -math.inf, 0, BatteryState.POWER_SUPPLY_HEALTH_GOOD),
+                (1, time.monotonic() + 60.0, 0, BatteryState.POWER_SUPPLY_HEALTH_UNSPEC_FAILURE),
+                (2, time.monotonic() + 60.0, 0, BatteryState.POWER_SUPPLY_HEALTH_DEAD),
+                (2, time.monotonic() - 1.0, 0, BatteryState.POWER_SUPPLY_HEALTH_GOOD),  # stale
+                (2, time.monotonic() + 60.0, BatteryState.POWER_SUPPLY_HEALTH_OVERHEAT,
+                 BatteryState.POWER_SUPPLY_HEALTH_OVERHEAT)):   # the driver's own fault kept
+            loop.set_rul_warning(rul_level, until)
+            n = len(got['state'])
+            send(v0, source)
+            expected.append(health)
+            assert wait_for(lambda: len(got['state']) == n + 1)
+        assert [m.power_supply_health for m in got['state']] == expected
+        assert seen == [] and loop.counts()['fast'] == len(expected)
+        assert loop.last_fast_time() == pytest.approx(time.monotonic(), abs=5.0)
+        soc = got['soc'][-1]
+        assert soc.status == 0 and soc.soc == pytest.approx(0.8, abs=0.01)
+        assert list(soc.state_names) == ['soc', 'up_v'] and len(soc.covariance) == 4
+        assert soc.charge_ah == pytest.approx(soc.soc * battery.capacity_ah)
+        loop.set_soc_level(1, 0.9, math.inf)   # the SOC leaves this band: the callback's
+        send(v0)
+        send(math.nan)                         # a bad sample: the callback's
+        assert wait_for(lambda: len(seen) == 2)
+        assert seen[0] == pytest.approx(v0) and math.isnan(seen[1])
+        loop.set_fast(None)
+        loop.set_soc_level(0, -math.inf, math.inf)
+        send(v0)
+        assert wait_for(lambda: len(seen) == 3)
+    finally:
+        loop.close()
+    assert loop.counts()['fast'] == len(expected)
