@@ -30,6 +30,22 @@ def test_noise_around_a_threshold_does_not_flicker() -> None:
     assert changes == 1
 
 
+@pytest.mark.parametrize('hysteresis', [0.0, 0.02])
+def test_the_band_is_where_the_level_holds(hysteresis: float) -> None:
+    """`band()` is exactly the values `update` keeps the present level for (the estimator's C
+    sample path goes back to Python when the SOC leaves it)."""
+    th = Thresholds(warn=0.25, critical=0.15, hysteresis=hysteresis)
+    edges = [th.critical, th.warn, th.critical + hysteresis, th.warn + hysteresis]
+    values = sorted({v + d for v in edges for d in (-1e-12, 0.0, 1e-12)} | {0.0, 0.2, 0.5, 1.0})
+    for start in (0.5, 0.2, 0.1):
+        for value in values:
+            level = LevelWithHysteresis(th)
+            level.update(start)
+            before = level.level
+            lo, hi = level.band()
+            assert (level.update(value) == before) == (lo <= value < hi), (start, value)
+
+
 def test_threshold_validation() -> None:
     with pytest.raises(ValueError, match='must not exceed warn threshold'):
         Thresholds(warn=0.1, critical=0.2, hysteresis=0.0)
