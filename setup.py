@@ -51,17 +51,22 @@ def sample_loop_extension() -> Extension:
         libraries=['rcl', 'rcutils', 'rmw', 'rosidl_runtime_c',
                    'sensor_msgs__rosidl_typesupport_c', 'sensor_msgs__rosidl_generator_c',
                    'bhm_msgs__rosidl_typesupport_c', 'bhm_msgs__rosidl_generator_c'],
-        extra_compile_args=['-O2', '-Wall', '-Wno-missing-field-initializers'], optional=True)
+        # Its fast path computes the sample's time and SOC bounds as conversions.py does: no
+        # fused multiply-adds.
+        extra_compile_args=['-O2', '-Wall', '-Wno-missing-field-initializers',
+                            '-ffp-contract=off'], optional=True)
 
 
 def fast_tracker_extension() -> Extension:
-    # No ROS: the numerical core's ordinary sample (bhm_nodes/core/_fast_tracker.c). Products
-    # and sums are not contracted into FMAs, so it computes what the Python float filters do.
+    # No ROS: the numerical core's ordinary sample (bhm_nodes/core/_fast_tracker.c). It computes
+    # what the Python float filters do: products and sums not contracted into FMAs, and x ** 2
+    # through the C library's pow as Python's float power does (gcc would make it x * x).
     # Optional: without it, SocTracker runs every sample through its Python path.
     return Extension(
         f'{PACKAGE}.core._fast_tracker', sources=[f'{PACKAGE}/core/_fast_tracker.c'],
         depends=[f'{PACKAGE}/core/fast_tracker_api.h'],
-        extra_compile_args=['-O2', '-Wall', '-ffp-contract=off'], optional=True)
+        extra_compile_args=['-O2', '-Wall', '-ffp-contract=off', '-fno-builtin-pow'],
+        optional=True)
 
 
 setup(

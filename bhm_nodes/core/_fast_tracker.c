@@ -10,8 +10,8 @@
  * remains the reference, and hands the state back. The arithmetic is that of the float filters
  * (`FloatExtendedKalmanFilter`, `FloatCoulombCounter` and the models' `FloatStateModel`
  * methods), operation for operation and in the same order; the compiler must not contract
- * products and sums (setup.py builds with -ffp-contract=off). Only `exp` may differ from
- * numpy's in the last bit.
+ * products and sums nor make pow(x, 2) x * x (setup.py builds with -ffp-contract=off and
+ * -fno-builtin-pow). Only `exp` may differ from numpy's in the last bit.
  *
  *   core = FastTracker(filter, ocv, r0, branches, eta, capacity_c, q_density, r_v2,
  *                      current_std_a, charge_c, soc_gradient, v_low, v_high, max_gap_s,
@@ -68,6 +68,8 @@ typedef struct {
   unsigned long long n_steps;
   int has_last;
   bhm_fast_result last;
+  double last_result_t, last_result_v, last_result_i;   /* the sample of `last` */
+  int constructed;  /* __init__ was called (once only) */
 } FastTracker;
 
 /* --- tables and curves: bhm_nodes.core.ocv.interp_at / segment_slope_at ------------------- */
@@ -329,6 +331,9 @@ static int step_locked(FastTracker *m, double t, double v, double i, double soc_
   res->voltage_pred_v = v_pred;
   res->innovation_v = innovation;
   res->innovation_std_v = innovation_std;
+  m->last_result_t = t;
+  m->last_result_v = v;
+  m->last_result_i = i;
   m->has_last = 1;
   if (out) *out = *res;
   return 1;
@@ -462,10 +467,11 @@ static int FastTracker_init(FastTracker *self, PyObject *args, PyObject *kwds) {
                            "v_high", "max_gap_s", "divergence_tau_s", "divergence_nis", NULL};
   const char *filter;
   PyObject *ocv, *r0, *branches, *q_density, *gradient;
-  if (self->ready) {
-    PyErr_SetString(PyExc_RuntimeError, "FastTracker is already initialized");
+  if (self->constructed) {   /* a second call would overwrite what the first one made */
+    PyErr_SetString(PyExc_RuntimeError, "FastTracker cannot be initialized twice");
     return -1;
   }
+  self->constructed = 1;
   if (!PyArg_ParseTupleAndKeywords(args, kwds, "sOOOddOdddOddddd", kwlist, &filter, &ocv, &r0,
                                    &branches, &self->eta, &self->capacity_c, &q_density,
                                    &self->r_v2, &self->current_std, &self->charge_c, &gradient,
@@ -504,7 +510,7 @@ static int FastTracker_init(FastTracker *self, PyObject *args, PyObject *kwds) {
     sum = sum + self->g[i] * self->g[i];
     for (int j = 0; j < self->n; ++j) self->outer[i][j] = self->g[i] * self->g[j];
   }
-  self->scale = pow(sum > 1e-300 ? sum : 1e-300, 2.0);
+  self->scale = pow(1e-300 > sum ? 1e-300 : sum, 2.0);   /* Python's max(sum, 1e-300) */
   if (!(self->capacity_c > 0 && self->charge_c > 0 && self->tau_s > 0)) {
     PyErr_SetString(PyExc_ValueError, "capacity_c, charge_c and divergence_tau_s must be > 0");
     return -1;
@@ -657,9 +663,9 @@ static PyObject *FastTracker_last(FastTracker *self, PyObject *Py_UNUSED(ignored
   int has = self->has_last;
   if (has) {
     res = self->last;
-    t = self->last_t;
-    v = self->last_v;
-    i = self->last_i;
+    t = self->last_result_t;
+    v = self->last_result_v;
+    i = self->last_result_i;
   }
   PyThread_release_lock(self->lock);
   if (!has) Py_RETURN_NONE;

@@ -183,7 +183,8 @@ class SocTracker:
     @property
     def estimator(self) -> Estimator:
         """The estimator, its state up to date (the C step hands it back: the next sample
-        then takes the Python path, which gives it to the C step again)."""
+        then takes the Python path, which gives it to the C step again). Read it anew after
+        an update: a reference kept from before does not see what the C step did since."""
         self._take_from_core()
         return self._estimator
 

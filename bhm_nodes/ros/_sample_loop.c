@@ -386,10 +386,11 @@ static void report_error(void) {
   PyErr_PrintEx(0);
 }
 
+/* time.monotonic(), converted as CPython does (nanoseconds / 1e9) */
 static double monotonic_s(void) {
   struct timespec now;
   clock_gettime(CLOCK_MONOTONIC, &now);
-  return (double)now.tv_sec + 1e-9 * (double)now.tv_nsec;
+  return (double)((long long)now.tv_sec * 1000000000LL + now.tv_nsec) / 1e9;
 }
 
 /* conversions.power_supply_health */

@@ -18,6 +18,7 @@ carry. rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from typing import Any
 
@@ -94,10 +95,13 @@ class EstimatorNode(Node):
         self.last_skip = ''
         self.last: SocEstimate | None = None
         self.last_wall = math.nan
-        self.n_fast_seen = 0   # samples of the loop's fast path counted in n_used
+        # `last` and `last_wall` are written by the sample thread (rcl) and read and caught up
+        # with the fast path's samples by the executor's.
+        self.bookkeeping = threading.Lock()
+        self.fast_core: Any = None   # the tracker's C step, when the sample loop has it
         # Last: samples may arrive (on another thread, for rcl) as soon as this is made.
         if p['sample_path'] == 'rcl':
-            self.sample_loop = self._start_sample_loop()
+            self._start_sample_loop()
         if self.sample_loop is None:
             # One output message of each kind, filled for every sample (publish copies it):
             # cheaper than building new ones hundreds of times a second.
@@ -114,46 +118,48 @@ class EstimatorNode(Node):
             f'estimator {self.estimator_name}, initial SOC '
             f'{"from voltage" if initial is None else initial}')
 
-    def _start_sample_loop(self) -> Any:
-        """The C sample path on this node's rcl handle, started (see the module docstring);
-        None if this install has no C extension."""
+    def _start_sample_loop(self) -> None:
+        """The C sample path on this node's rcl handle, as `self.sample_loop`, started (see the
+        module docstring); it stays None if this install has no C extension."""
         extension = load_sample_loop(self)
         if extension is None:
-            return None
+            return
         loop = extension.SampleLoop(
             self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc', 'bhm/battery_state',
             qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS), self.battery_id,
             self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
-        loop.start()
         core = self.tracker.core
-        if core is not None:
+        if core is not None:   # all told before the first sample
             loop.set_fast(core, self.battery.capacity_ah)
             loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
             loop.set_rul_warning(0, -math.inf)
-        return loop
+            self.fast_core = core
+        self.sample_loop = loop
+        loop.start()
+
+    def n_fast(self) -> int:
+        """Samples the loop's fast path took (not counted in `n_used`)."""
+        return 0 if self.fast_core is None else self.sample_loop.counts()['fast']
 
     def _catch_up(self) -> None:
-        """Count in the samples the loop's fast path took since the last call, and take the
-        latest estimate if it is theirs."""
-        loop, core = self.sample_loop, self.tracker.core
-        if loop is None or core is None:
+        """Take the latest estimate if the loop's fast path made it."""
+        if self.fast_core is None:
             return
-        n_fast = loop.counts()['fast']
-        if n_fast == self.n_fast_seen:
+        last = self.fast_core.last()
+        if last is None:
             return
-        self.n_used += n_fast - self.n_fast_seen
-        self.n_fast_seen = n_fast
-        last = core.last()
-        if last is not None and (self.last is None or last[0] > self.last.t_s):
-            t_s, voltage_v, current_a, (soc, soc_std, x, p, v_pred, innovation, std) = last
-            self.last = SocEstimate(t_s, soc, soc_std, np.array(x), np.array(p), voltage_v,
-                                    current_a, v_pred, innovation, std)
-            self.last_wall = loop.last_fast_time()
+        t_s, voltage_v, current_a, (soc, soc_std, x, p, v_pred, innovation, std) = last
+        with self.bookkeeping:
+            if self.last is None or t_s > self.last.t_s:
+                self.last = SocEstimate(t_s, soc, soc_std, np.array(x), np.array(p), voltage_v,
+                                        current_a, v_pred, innovation, std)
+                self.last_wall = self.sample_loop.last_fast_time()
 
     def destroy_node(self) -> None:
         """Stop the C sample path (its entities live on this node's handle), then the node."""
         if self.sample_loop is not None:
             self.sample_loop.close()
+            self.fast_core = None
             self.sample_loop = None
         super().destroy_node()
 
@@ -172,8 +178,9 @@ class EstimatorNode(Node):
             self.n_used += 1
             if result.status != STATUS_OK and self.status_throttle.ready():
                 self.get_logger().warn(result.status_message)
-            self.last = result
-            self.last_wall = time.monotonic()
+            with self.bookkeeping:
+                self.last = result
+                self.last_wall = time.monotonic()
             self.soc_level.update(result.soc)
             if self.sample_loop is not None:   # for the samples of its fast path
                 self.sample_loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
@@ -245,9 +252,10 @@ class EstimatorNode(Node):
         """One status for this battery: SOC level, filter health, silence."""
         self._catch_up()
         status, message = STATUS_OK, 'ok'
-        values = {'estimator': self.estimator_name, 'samples_used': str(self.n_used),
+        n_fast = self.n_fast()
+        values = {'estimator': self.estimator_name, 'samples_used': str(self.n_used + n_fast),
                   'samples_skipped': str(self.n_skipped), 'last_skip_reason': self.last_skip,
-                  'samples_fast_path': str(self.n_fast_seen),
+                  'samples_fast_path': str(n_fast),
                   'reinitializations': str(self.tracker.reinitializations)}
         if self.last is None:
             status, message = STATUS_WARN, 'no valid sample yet'

@@ -17,9 +17,10 @@ import math
 import numpy as np
 import pytest
 
-from bhm_nodes.core import tracker as tracker_module
+from bhm_nodes.core import models, tracker as tracker_module
 from bhm_nodes.core.battery import Battery, FilterTuning, load_battery
-from bhm_nodes.core.models import BatteryModel, simulate
+from bhm_nodes.core.models import BatteryModel
+from bhm_nodes.core.ocv import TableOcv
 from bhm_nodes.core.tracker import Sample, Skipped, SocEstimate, SocTracker, TrackerConfig
 from tests.unit.test_float_ekf import CONFIG, TUNING_2, TUNING_3, _rc2_tables, _thevenin_tables
 
@@ -133,6 +134,37 @@ def test_events_take_the_python_path_and_the_state_comes_back(estimator: str) ->
     assert fast.start_hypothesis == slow.start_hypothesis
     # Declined at least: the first sample, the four bad ones and the gap.
     assert fast.core is not None and 0.8 * len(samples) < fast.core.n_steps <= len(samples) - 6
+
+
+@pytest.mark.parametrize('estimator', ['ekf', 'cc'])
+@pytest.mark.parametrize('ocv', ['polynomial', 'table'])
+def test_with_the_same_exp_the_two_are_bit_for_bit(monkeypatch: pytest.MonkeyPatch,
+                                                    estimator: str, ocv: str) -> None:
+    """With the C library's exp on the Python path too (constant RC parameters take it from
+    `_exp_decay`), every number is the same to the last bit, events included."""
+    monkeypatch.setattr(models, '_exp_decay', lambda dt, tau: math.exp(-dt / tau))
+    pack = load_battery(CONFIG / 'battery_paper000_6s.yaml')
+    if ocv == 'table':
+        grid = np.linspace(0.0, 1.0, 21)
+        table = TableOcv(tuple(grid.tolist()), tuple(pack.model.ocv.voltage(grid).tolist()))
+        pack = dataclasses.replace(pack, model=dataclasses.replace(pack.model, ocv=table))
+    samples = _events(_stream(pack, 3000, seed=5), pack)
+    config = TrackerConfig(estimator=estimator, hypothesis_window_s=20.0)
+    fast, slow = SocTracker(pack, config), SocTracker(pack, config, fast=False)
+    for k, sample in enumerate(samples):
+        a, b = fast.update(sample), slow.update(sample)
+        if isinstance(b, Skipped):
+            assert a == b, k
+            continue
+        assert isinstance(a, SocEstimate)
+        assert (a.soc, a.soc_std, a.voltage_pred_v, a.innovation_v, a.innovation_std_v,
+                a.status, a.status_message) == (b.soc, b.soc_std, b.voltage_pred_v,
+                                                b.innovation_v, b.innovation_std_v, b.status,
+                                                b.status_message), k
+        assert np.array_equal(a.state, b.state) and np.array_equal(a.covariance, b.covariance), k
+    assert fast.core is not None and fast.core.n_steps > len(samples) // 2
+    assert fast.estimator.float_state() == slow.estimator.float_state()   # type: ignore
+    assert (fast._nis, fast._mean_current) == (slow._nis, slow._mean_current)   # handed back
 
 
 def test_a_declined_sample_changes_nothing() -> None:
