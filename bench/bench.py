@@ -45,7 +45,7 @@ from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, KIND_CURRENT
 from bhm_nodes.core.models import BatteryModel, NasaCircuitModel
 from bhm_nodes.core.prediction import predict_unscented
 from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig
-from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
+from bhm_nodes.core.tracker import Sample, SocEstimate, SocTracker, TrackerConfig
 from bhm_nodes.evaluate import EvaluationConfig, evaluate
 from bhm_nodes.io import read_recording
 from bhm_nodes.paths import packaged_battery_file, sample_bag
@@ -199,6 +199,17 @@ def main() -> int:
         cost = estimator_cost(name, pack.model, pack.tuning, pack.model.initial_state(0.85), 0.1,
                               pack_current, pack_volts)
         print(f'thevenin_{name}_us_per_sample: {1e6 * cost:.1f}')
+    # The tracker's whole update (checks, step, estimate) on its C step and on its Python path.
+    tracker_s = {}
+    for fast in (True, False):
+        def run_tracker(fast: bool = fast) -> int:
+            tracker = SocTracker(pack, TrackerConfig(initial_soc=0.85), fast=fast)
+            for k, (i, v) in enumerate(zip(pack_current, pack_volts)):
+                tracker.update(Sample(0.1 * k, float(v), float(i)))
+            return len(pack_current)
+        tracker_s[fast] = best_of(3, run_tracker)
+    print(f'tracker_update_us_per_sample: {1e6 * tracker_s[True]:.1f}')
+    print(f'tracker_update_python_path_us_per_sample: {1e6 * tracker_s[False]:.1f}')
 
     from progpy.models import BatteryCircuit
     from progpy.state_estimators import UnscentedKalmanFilter as ProgpyUkf

@@ -37,7 +37,9 @@ the machine gives them and this is the figure that compares runs. `--callback` t
 estimator's callback, in-process (no DDS input), and `--node-command` runs another command
 instead of the installed `estimator` (to compare variants).
 
-`--profile DIR` runs the estimators under cProfile (`DIR/bN.prof`, written when they stop);
+`--prognosers` also starts each battery's prognoser (default parameters: predictions every 10 s
+of stamps) and prints `prognoser_cpu_per_battery_pct` and `graph_cpu_per_battery_pct`
+(estimator plus prognoser). `--profile DIR` runs the estimators under cProfile (`DIR/bN.prof`, written when they stop);
 cProfile slows them, so latencies of such a run mean nothing.
 """
 from __future__ import annotations
@@ -397,6 +399,15 @@ def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
                 proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
             procs.append(proc)
             estimators.append(proc)
+        # The rest of each battery's graph: its prognoser on bhm/soc (a second reliable reader
+        # of the estimates, and the prognoser's own intake and predictions).
+        prognosers = []
+        for k in range(args.batteries if args.prognosers else 0):
+            cmd = [str(BIN / 'prognoser'), '--ros-args', '-r', f'__ns:=/b{k + 1}']
+            with (tmp / f'prognoser_b{k + 1}.log').open('w') as log:
+                proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+            procs.append(proc)
+            prognosers.append(proc)
         if not receiver.wait_for_publishers(30.0):
             dead = [f'b{k + 1}' for k, p in enumerate(estimators) if p.poll() is not None]
             emit(f'error: estimators not discovered within 30 s (exited: {dead}); logs in {tmp}',
@@ -414,7 +425,7 @@ def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
         _sleep_until_ns(w0)
         receiver_pid = receiver.pid if isinstance(receiver, CReceiver) else os.getpid()
         watched = {'estimators': [p.pid for p in estimators], 'driver': [driver.pid],
-                   'receiver': [receiver_pid]}
+                   'receiver': [receiver_pid], 'prognosers': [p.pid for p in prognosers]}
         start = {pid: cpu_ticks(pid) for pids in watched.values() for pid in pids}
         m0 = time.monotonic()
         _sleep_until_ns(w1)
@@ -466,6 +477,10 @@ def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
         # them; the CPU per estimate they produced is then the figure that compares runs.
         ticks = sum(end[p] - start[p] for p in watched['estimators'])
         emit(f'cpu_us_per_estimate: {ticks / _CLK_TCK / allrows.shape[0] * 1e6:.0f}')
+        if prognosers:
+            prog = [pct[p.pid] for p in prognosers]
+            emit(f'prognoser_cpu_per_battery_pct: {np.mean(prog):.1f}')
+            emit(f'graph_cpu_per_battery_pct: {np.mean(cpu) + np.mean(prog):.1f}')
         emit(f'driver_cpu_pct: {pct[driver.pid]:.1f}')
         emit(f'receiver: {args.receiver}')
         emit(f'receiver_cpu_pct: {pct[receiver_pid]:.1f}')
@@ -528,6 +543,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--compare-floor', action='store_true',
                         help='run the C floor (bench/rcl_floor/echo.c) first and print the '
                         'ratio of the CPU per battery (make bench does)')
+    parser.add_argument('--prognosers', action='store_true',
+                        help="also run each battery's prognoser (default parameters) and print "
+                        'its CPU and that of the whole graph per battery')
     parser.add_argument('--driver', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.driver:
