@@ -51,6 +51,19 @@ from bhm_nodes.io import read_recording
 from bhm_nodes.paths import packaged_battery_file, sample_bag
 
 
+def best_interleaved(repeats: int, fns: dict[str, Callable[[], int]]) -> dict[str, float]:
+    """Best wall time per item of each of `fns`, run in turn `repeats` times: this machine's
+    speed drifts by tens of percent within minutes, and runs side by side drift alike, so the
+    ratios of their bests hold where bests taken minutes apart do not."""
+    best = {name: math.inf for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            n = fn()
+            best[name] = min(best[name], (time.perf_counter() - start) / n)
+    return best
+
+
 def best_of(repeats: int, fn: Callable[[], int]) -> float:
     """Best wall time per item over `repeats` runs of `fn` (which returns its item count)."""
     best = math.inf
@@ -94,16 +107,20 @@ def thevenin_data(n: int) -> tuple[Battery, np.ndarray, np.ndarray]:
     return battery, current, volts
 
 
+def estimator_cost_once(name: str, model: BatteryModel, tuning: FilterTuning, x0: np.ndarray,
+                        dt_s: float, current: np.ndarray, volts: np.ndarray) -> int:
+    """Run `name` over the profile; return its number of steps."""
+    est = make_estimator(name, model, tuning)
+    est.reset(x0)
+    for i, v in zip(current, volts):
+        est.step(dt_s, i, v, i)
+    return len(current)
+
+
 def estimator_cost(name: str, model: BatteryModel, tuning: FilterTuning, x0: np.ndarray,
                    dt_s: float, current: np.ndarray, volts: np.ndarray) -> float:
     """Best wall time of one `name` step over the profile, s."""
-    def run() -> int:
-        est = make_estimator(name, model, tuning)
-        est.reset(x0)
-        for i, v in zip(current, volts):
-            est.step(dt_s, i, v, i)
-        return len(current)
-    return best_of(3, run)
+    return best_of(3, lambda: estimator_cost_once(name, model, tuning, x0, dt_s, current, volts))
 
 
 # The load of the UT prediction bench: (until s, current A) for ProgPy's default cell, then the
@@ -156,9 +173,9 @@ def ut_predict_costs(model: NasaCircuitModel, params: dict) -> dict[str, float]:
         ours_eod.append(dist.eod_mean_s)
         return 1
 
-    costs = {'progpy': best_of(2, run_progpy), 'ours': best_of(3, lambda: run_ours(0.0))}
-    costs['eod_diff_s'] = ours_eod[-1] - progpy_eod[-1]
-    costs['full'] = best_of(3, lambda: run_ours(0.3))
+    costs = best_interleaved(3, {'progpy': run_progpy, 'ours': lambda: run_ours(0.0),
+                                 'full': lambda: run_ours(0.3)})
+    costs['eod_diff_s'] = ours_eod[-2] - progpy_eod[-1]   # like for like (no load points)
     return costs
 
 
@@ -224,9 +241,13 @@ def main() -> int:
         for k, (i, v) in enumerate(zip(current, volts)):
             ukf.estimate(float(k + 1), {'i': float(i)}, {'t': 18.95, 'v': float(v)})
         return n
-    progpy_s = best_of(3, run_progpy)
+    side_by_side = best_interleaved(4, {
+        'progpy': run_progpy,
+        'ours': lambda: estimator_cost_once('ukf', model, tuning, model.initial_state(0.98), 1.0,
+                                            current, volts)})
+    progpy_s = side_by_side['progpy']
     print(f'progpy_ukf_us_per_sample: {1e6 * progpy_s:.1f}')
-    print(f'ukf_speedup_vs_progpy: {progpy_s / ours["ukf"]:.1f}')
+    print(f'ukf_speedup_vs_progpy: {progpy_s / side_by_side["ours"]:.1f}')
 
     from filterpy.kalman import MerweScaledSigmaPoints
     from filterpy.kalman import UnscentedKalmanFilter as FilterpyUkf
