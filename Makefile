@@ -66,7 +66,7 @@ test-fast: setup
 bench: setup
 	$(PY) bench/bench.py
 	bash bench/rcl_floor/build.sh $(VENV) build/rcl_floor
-	$(PY) bench/latency.py --executor events --compare-floor
+	$(PY) bench/latency.py --executor events --compare-floor --repeats 3
 
 # The floor of a compiled node: bench/latency.py with a C node on rcl (stand-in filter) in place of
 # `estimator` (needs cc and a shared libpython, as this Python has).

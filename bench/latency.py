@@ -25,6 +25,9 @@ stamp from the CDR bytes. Latencies:
   transport of the estimate and the reliable writer's delivery).
 
 After `--warmup` seconds (discarded), samples stamped within the next `--seconds` count.
+`--repeats N` runs it N times and prints the median of each figure (the runs of the key ones
+too, `<name>_runs`): this machine is a VM whose host sometimes takes its cores for seconds (the
+driver itself then publishes late, `driver_late_p99_ms`), so one run can be an outlier.
 `estimates_per_sample` is estimates received with a stamp in that window over samples
 published in it. `cpu_per_battery_pct` is the CPU (utime + stime of /proc/<pid>/stat, all
 threads) of each estimator process over the window, in % of one core: the mean over the
@@ -355,13 +358,20 @@ def _ms(values: Any, q: float) -> float:
     return float(np.percentile(values, q)) * 1e-6
 
 
-def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
-              prefix: str = '') -> int:
-    """Run the bench and print its figures, each name after `prefix` (also kept in `figures`
-    if given); 0 if it ran."""
+def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
+              prefix: str = '', quiet: bool = False) -> int:
+    """Run the bench and print its figures (unless `quiet`), each name after `prefix`, and keep
+    them (name: value text) in `figures` if given; 0 if it ran."""
 
-    def emit(line: str) -> None:
-        print(prefix + line)
+    def emit(line: str, file: TextIO | None = None) -> None:
+        if file is not None:   # an error
+            print(prefix + line, file=file)
+            return
+        name, _, value = line.partition(': ')
+        if figures is not None:
+            figures[name] = value
+        if not quiet:
+            print(prefix + line)
     tmp = Path(tempfile.mkdtemp(prefix='bhm-latency-'))
     domain = 150 + os.getpid() % 80
     os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_HOME': str(tmp / 'ros_home'),
@@ -469,9 +479,6 @@ def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
               + ' '.join(f'{_ms(r[:, 1] - r[:, 0], 99):.3f}' if len(r) else 'nan'
                          for r in rows))
         emit(f'cpu_per_battery_pct: {np.mean(cpu):.1f}')
-        if figures is not None:
-            figures.update(cpu_per_battery_pct=float(np.mean(cpu)),
-                           latency_p99_ms=_ms(lat, 99))
         emit(f'cpu_per_battery_max_pct: {np.max(cpu):.1f}')
         # When the estimators cannot keep up, their CPU share is whatever the machine gives
         # them; the CPU per estimate they produced is then the figure that compares runs.
@@ -485,9 +492,7 @@ def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
         emit(f'receiver: {args.receiver}')
         emit(f'receiver_cpu_pct: {pct[receiver_pid]:.1f}')
         emit(f'driver_late_p99_ms: {done["late_p99_ms"]:.3f}')
-        met = _ms(lat, 99) <= TARGET_P99_MS and np.mean(cpu) <= TARGET_CPU_PCT
-        emit(f'targets_met: {"yes" if met else "no"} '
-              f'(p99 <= {TARGET_P99_MS:g} ms, <= {TARGET_CPU_PCT:g} % of a core per battery)')
+        emit(_targets_line(_ms(lat, 99), float(np.mean(cpu))))
         ok = True
         return 0
     finally:
@@ -500,23 +505,92 @@ def run_bench(args: argparse.Namespace, figures: dict[str, float] | None = None,
             print(f'logs kept in {tmp}', file=sys.stderr)
 
 
+def _targets_line(p99_ms: float, cpu_pct: float) -> str:
+    met = p99_ms <= TARGET_P99_MS and cpu_pct <= TARGET_CPU_PCT
+    return (f'targets_met: {"yes" if met else "no"} '
+            f'(p99 <= {TARGET_P99_MS:g} ms, <= {TARGET_CPU_PCT:g} % of a core per battery)')
+
+
+# Figures printed with the values of every run as well (`<name>_runs`) when repeated.
+KEY_FIGURES = ('latency_p50_ms', 'latency_p99_ms', 'cpu_per_battery_pct')
+
+
+def _numbers(text: str) -> list[float] | None:
+    try:
+        return [float(v) for v in text.split()]
+    except ValueError:
+        return None
+
+
+def print_medians(runs: list[dict[str, str]], prefix: str = '') -> dict[str, float]:
+    """Print the figures of repeated runs: each number the median of the runs (a line of
+    numbers position by position), text as the first run has it; return the single numbers."""
+    out: dict[str, float] = {}
+    print(f'{prefix}repeats: {len(runs)}')
+    for name, first in runs[0].items():
+        if name == 'targets_met':
+            continue
+        values = [_numbers(r.get(name, '')) for r in runs]
+        if name == 'load_average_at_start' or any(v is None or not v for v in values) \
+                or len({len(v) for v in values if v is not None}) != 1:
+            print(f'{prefix}{name}: {first}')
+            continue
+        medians = np.median(np.array(values, dtype=float), axis=0)
+        # As many decimals as the runs print (a median of two may need one more: rounded).
+        decimals = [len(t.partition('.')[2]) for t in first.split()]
+        text = ' '.join(f'{m:.{d}f}' for m, d in zip(medians, decimals))
+        print(f'{prefix}{name}: {text}')
+        if len(medians) == 1:
+            out[name] = float(medians[0])
+        if name in KEY_FIGURES:
+            print(f'{prefix}{name}_runs: ' + ' '.join(r[name] for r in runs))
+    print(prefix + _targets_line(out['latency_p99_ms'], out['cpu_per_battery_pct']))
+    return out
+
+
+def run_repeated(args: argparse.Namespace) -> int:
+    """The bench `--repeats` times, then the median of each figure."""
+    if args.repeats <= 1:
+        return run_bench(args)
+    runs = []
+    for _ in range(args.repeats):
+        figures: dict[str, str] = {}
+        if run_bench(args, figures, quiet=True):
+            return 1
+        runs.append(figures)
+    print_medians(runs)
+    return 0
+
+
 def run_with_floor(args: argparse.Namespace) -> int:
-    """The bench with bench/rcl_floor/echo.c in place of the estimator, then as asked, and the
-    ratio of their CPU: this machine's speed drifts by tens of percent within an hour, the ratio
-    much less."""
+    """The bench with bench/rcl_floor/echo.c in place of the estimator, then as asked, in turns
+    `--repeats` times, and the ratio of their CPU: this machine's speed drifts by tens of
+    percent within an hour, the ratio of runs side by side much less."""
     floor_command = REPO / 'build' / 'rcl_floor' / 'run.sh'
     if not floor_command.exists():
         print(f'error: {floor_command} not built: run `make bench`', file=sys.stderr)
         return 1
-    floor: dict[str, float] = {}
-    ours: dict[str, float] = {}
-    code = run_bench(argparse.Namespace(**{**vars(args), 'node_command': str(floor_command)}),
-                     floor, prefix='rcl_floor_')
-    code = code or run_bench(args, ours)
-    if code == 0:
-        print('cpu_per_battery_vs_rcl_floor: '
-              f'{ours["cpu_per_battery_pct"] / floor["cpu_per_battery_pct"]:.2f}')
-    return code
+    floor_args = argparse.Namespace(**{**vars(args), 'node_command': str(floor_command)})
+    repeated = args.repeats > 1
+    floors: list[dict[str, str]] = []
+    ours: list[dict[str, str]] = []
+    for _ in range(max(args.repeats, 1)):
+        floor: dict[str, str] = {}
+        mine: dict[str, str] = {}
+        if run_bench(floor_args, floor, prefix='rcl_floor_', quiet=repeated) or \
+                run_bench(args, mine, quiet=repeated):
+            return 1
+        floors.append(floor)
+        ours.append(mine)
+    if repeated:
+        print_medians(floors, 'rcl_floor_')
+        print_medians(ours)
+    ratios = [float(o['cpu_per_battery_pct']) / float(f['cpu_per_battery_pct'])
+              for f, o in zip(floors, ours)]
+    print(f'cpu_per_battery_vs_rcl_floor: {float(np.median(ratios)):.2f}')
+    if repeated:
+        print('cpu_per_battery_vs_rcl_floor_runs: ' + ' '.join(f'{r:.2f}' for r in ratios))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -543,6 +617,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--compare-floor', action='store_true',
                         help='run the C floor (bench/rcl_floor/echo.c) first and print the '
                         'ratio of the CPU per battery (make bench does)')
+    parser.add_argument('--repeats', type=int, default=1,
+                        help='run the bench this many times and print the median of each figure '
+                        '(make bench runs 3)')
     parser.add_argument('--prognosers', action='store_true',
                         help="also run each battery's prognoser (default parameters) and print "
                         'its CPU and that of the whole graph per battery')
@@ -554,7 +631,7 @@ def main(argv: list[str] | None = None) -> int:
         return run_callback(args)
     try:
         if not args.compare_floor:
-            return run_bench(args)
+            return run_repeated(args)
         return run_with_floor(args)
     except KeyboardInterrupt:
         return 130
