@@ -42,7 +42,8 @@ instead of the installed `estimator` (to compare variants).
 
 `--prognosers` also starts each battery's prognoser (default parameters: predictions every 10 s
 of stamps) and prints `prognoser_cpu_per_battery_pct` and `graph_cpu_per_battery_pct`
-(estimator plus prognoser). `--profile DIR` runs the estimators under cProfile (`DIR/bN.prof`, written when they stop);
+(estimator plus prognoser); `--prognoser-nice N` sets their `nice` parameter (0 to measure them
+at the estimators' priority). `--profile DIR` runs the estimators under cProfile (`DIR/bN.prof`, written when they stop);
 cProfile slows them, so latencies of such a run mean nothing.
 """
 from __future__ import annotations
@@ -414,6 +415,8 @@ def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
         prognosers = []
         for k in range(args.batteries if args.prognosers else 0):
             cmd = [str(BIN / 'prognoser'), '--ros-args', '-r', f'__ns:=/b{k + 1}']
+            if args.prognoser_nice is not None:
+                cmd += ['-p', f'nice:={args.prognoser_nice}']
             with (tmp / f'prognoser_b{k + 1}.log').open('w') as log:
                 proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
             procs.append(proc)
@@ -623,6 +626,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--prognosers', action='store_true',
                         help="also run each battery's prognoser (default parameters) and print "
                         'its CPU and that of the whole graph per battery')
+    parser.add_argument('--prognoser-nice', type=int, default=None, metavar='N',
+                        help="with --prognosers: the prognosers' `nice` parameter (default: "
+                        "the node's, 10; 0 runs them at the estimators' priority)")
     parser.add_argument('--driver', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.driver:

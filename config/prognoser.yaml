@@ -27,3 +27,4 @@
     rul_hysteresis_s: 10.0
     rul_statistic: lower          # lower (bound) | mean
     sample_path: rcl              # rcl: bhm/soc taken through the C extension; or rclpy
+    nice: 10                      # run at niceness >= 10: predictions yield to the estimators

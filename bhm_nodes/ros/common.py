@@ -7,6 +7,7 @@ fatal line and exit code 1 (`run_node`).
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -171,6 +172,38 @@ def load_sample_loop(node: Node) -> Any:
             f"setup' builds it")
         return None
     return _sample_loop
+
+
+NICE_PARAM = Param(
+    'nice', 10, 'niceness this process runs at, at least (all its threads; 0 = as started): '
+    'predictions are background work that must not delay the estimators on the same cores',
+    0, 19)
+
+
+def raise_niceness(nice: int) -> tuple[int, str]:
+    """Raise the niceness of every thread of this process to at least `nice` (never lower it,
+    which would need privileges); return the niceness now and a problem ('' if none).
+
+    On Linux niceness belongs to each thread, and the middleware's threads exist before a node is
+    made, so each of /proc/self/task is set; threads made afterwards inherit their creator's."""
+    if not 0 <= nice <= 19:
+        msg = f'niceness must be within 0..19, got {nice}'
+        raise ConfigError(msg)
+    try:
+        threads = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        threads = [0]   # no procfs: the calling thread (the whole process elsewhere)
+    problems = []
+    for tid in threads:
+        try:
+            if os.getpriority(os.PRIO_PROCESS, tid) < nice:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+        except ProcessLookupError:
+            continue    # the thread ended meanwhile
+        except OSError as err:
+            problems.append(f'thread {tid}: {err}')
+    now = os.getpriority(os.PRIO_PROCESS, 0)
+    return now, '; '.join(problems)
 
 
 def qos_numbers(profile: QoSProfile) -> tuple[int, int, int, int]:

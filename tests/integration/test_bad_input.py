@@ -110,6 +110,7 @@ def test_replay_of_a_corrupt_bag(ros_env: dict[str, str], tmp_path: Path, damage
     ('prognoser', 'methods:=[oracle]', 'unknown prognostic methods'),
     ('estimator', 'sample_path:=zero_copy', "parameter 'sample_path' must be one of"),
     ('prognoser', 'sample_path:=zero_copy', "parameter 'sample_path' must be one of"),
+    ('prognoser', 'nice:=20', 'out of range'),
     ('sensor_replay', 'rate:=20', 'must be of type float'),
     ('sensor_replay', 'file:=/no/such.bag', 'does not exist'),
 ])

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -45,6 +46,11 @@ def test_replay_estimator_prognoser_on_the_sample_bag(graph: Graph, probe: Probe
     socs = probe.get('/b1/bhm/soc')
     assert len(socs) >= 0.98 * n, f'{len(socs)} of {n} estimated; {_debug_counts(probe)}'
     assert graph.procs['estimator'].poll() is None and graph.procs['prognoser'].poll() is None
+    # The prognoser yields the CPU to the estimator: every thread of it (the middleware's too)
+    # at niceness 10 (its default `nice`), the estimator's as started.
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    assert set(thread_niceness(graph.procs['prognoser'].pid)) == {max(10, own)}
+    assert set(thread_niceness(graph.procs['estimator'].pid)) == {own}
 
     truth = {stamp(m): m.percentage for m in probe.get('/b1/truth/battery_state')}
     pairs = np.array([(m.soc, truth[stamp(m)]) for m in socs if stamp(m) in truth])
@@ -78,6 +84,12 @@ def test_replay_estimator_prognoser_on_the_sample_bag(graph: Graph, probe: Probe
 
     names = {s.name for a in probe.get('/diagnostics') for s in a.status}
     assert {'bhm/b1/estimator', 'bhm/b1/prognoser'} <= names
+
+
+def thread_niceness(pid: int) -> list[int]:
+    """The niceness of each thread of process `pid`."""
+    tids = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
+    return [os.getpriority(os.PRIO_PROCESS, t) for t in tids]
 
 
 def _debug_counts(probe: Probe) -> str:
