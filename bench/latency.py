@@ -21,8 +21,12 @@ stamp from the CDR bytes. Latencies:
 - `latency_*`: DDS `source_timestamp` of the SocEstimate (set by the estimator's writer when
   it publishes) minus its `header.stamp` (the stamp of the BatteryState it answers): the
   driver's publish, the transport, the estimator's executor and callback, up to its publish.
-- `receive_latency_*`: DDS `received_timestamp` in the receiver minus the stamp (adds the
-  transport of the estimate and the reliable writer's delivery).
+- `receive_delay_*`: DDS `received_timestamp` in the receiver minus the stamp (adds the
+  transport of the estimate and the reliable writer's delivery); `callback_delay_p99_ms` up to
+  the receiver's callback.
+
+No other figure's name contains `latency_p99_ms:` or `cpu_per_battery_pct:`, so a search for
+either finds the estimators' figure only (the floor's figures end in `_rcl_floor`).
 
 After `--warmup` seconds (discarded), samples stamped within the next `--seconds` count.
 `--repeats N` runs it N times and prints the median of each figure (the runs of the key ones
@@ -41,7 +45,7 @@ estimator's callback, in-process (no DDS input), and `--node-command` runs anoth
 instead of the installed `estimator` (to compare variants).
 
 `--prognosers` also starts each battery's prognoser (default parameters: predictions every 10 s
-of stamps) and prints `prognoser_cpu_per_battery_pct` and `graph_cpu_per_battery_pct`
+of stamps) and prints `prognoser_cpu_pct_per_battery` and `graph_cpu_pct_per_battery`
 (estimator plus prognoser); `--prognoser-nice N` sets their `nice` parameter (0 to measure them
 at the estimators' priority). `--profile DIR` runs the estimators under cProfile (`DIR/bN.prof`, written when they stop);
 cProfile slows them, so latencies of such a run mean nothing.
@@ -69,6 +73,7 @@ BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[1]
 TARGET_P99_MS = 2.0
 TARGET_CPU_PCT = 10.0
+MIN_PER_SAMPLE = 0.999   # estimates received per sample published
 _CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
@@ -359,20 +364,26 @@ def _ms(values: Any, q: float) -> float:
     return float(np.percentile(values, q)) * 1e-6
 
 
+def _named(line: str, suffix: str) -> str:
+    """`name: value` as `<name><suffix>: value`."""
+    name, _, value = line.partition(': ')
+    return f'{name}{suffix}: {value}'
+
+
 def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
-              prefix: str = '', quiet: bool = False) -> int:
-    """Run the bench and print its figures (unless `quiet`), each name after `prefix`, and keep
-    them (name: value text) in `figures` if given; 0 if it ran."""
+              suffix: str = '', quiet: bool = False) -> int:
+    """Run the bench and print its figures (unless `quiet`), each name followed by `suffix`,
+    and keep them (name: value text) in `figures` if given; 0 if it ran."""
 
     def emit(line: str, file: TextIO | None = None) -> None:
         if file is not None:   # an error
-            print(prefix + line, file=file)
+            print(_named(line, suffix), file=file)
             return
         name, _, value = line.partition(': ')
         if figures is not None:
             figures[name] = value
         if not quiet:
-            print(prefix + line)
+            print(_named(line, suffix))
     tmp = Path(tempfile.mkdtemp(prefix='bhm-latency-'))
     domain = 150 + os.getpid() % 80
     os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_HOME': str(tmp / 'ros_home'),
@@ -474,10 +485,10 @@ def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
         emit(f'latency_p50_ms: {_ms(lat, 50):.3f}')
         emit(f'latency_p99_ms: {_ms(lat, 99):.3f}')
         emit(f'latency_max_ms: {lat.max() * 1e-6:.3f}')
-        emit(f'receive_latency_p50_ms: {_ms(recv, 50):.3f}')
-        emit(f'receive_latency_p99_ms: {_ms(recv, 99):.3f}')
-        emit(f'receive_latency_max_ms: {recv.max() * 1e-6:.3f}')
-        emit(f'callback_latency_p99_ms: {_ms(cb, 99):.3f}')
+        emit(f'receive_delay_p50_ms: {_ms(recv, 50):.3f}')
+        emit(f'receive_delay_p99_ms: {_ms(recv, 99):.3f}')
+        emit(f'receive_delay_max_ms: {recv.max() * 1e-6:.3f}')
+        emit(f'callback_delay_p99_ms: {_ms(cb, 99):.3f}')
         emit('latency_p99_ms_per_battery: '
               + ' '.join(f'{_ms(r[:, 1] - r[:, 0], 99):.3f}' if len(r) else 'nan'
                          for r in rows))
@@ -489,13 +500,14 @@ def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
         emit(f'cpu_us_per_estimate: {ticks / _CLK_TCK / allrows.shape[0] * 1e6:.0f}')
         if prognosers:
             prog = [pct[p.pid] for p in prognosers]
-            emit(f'prognoser_cpu_per_battery_pct: {np.mean(prog):.1f}')
-            emit(f'graph_cpu_per_battery_pct: {np.mean(cpu) + np.mean(prog):.1f}')
+            emit(f'prognoser_cpu_pct_per_battery: {np.mean(prog):.1f}')
+            emit(f'graph_cpu_pct_per_battery: {np.mean(cpu) + np.mean(prog):.1f}')
         emit(f'driver_cpu_pct: {pct[driver.pid]:.1f}')
         emit(f'receiver: {args.receiver}')
         emit(f'receiver_cpu_pct: {pct[receiver_pid]:.1f}')
         emit(f'driver_late_p99_ms: {done["late_p99_ms"]:.3f}')
-        emit(_targets_line(_ms(lat, 99), float(np.mean(cpu))))
+        emit(_targets_line(_ms(lat, 99), float(np.mean(cpu)),
+                           allrows.shape[0] / max(samples, 1)))
         ok = True
         return 0
     finally:
@@ -508,10 +520,13 @@ def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
             print(f'logs kept in {tmp}', file=sys.stderr)
 
 
-def _targets_line(p99_ms: float, cpu_pct: float) -> str:
-    met = p99_ms <= TARGET_P99_MS and cpu_pct <= TARGET_CPU_PCT
+def _targets_line(p99_ms: float, cpu_pct: float, per_sample: float) -> str:
+    """Whether the targets are met; an estimate lost would have no latency in the percentiles,
+    so more than one in a thousand lost fails them too."""
+    met = p99_ms <= TARGET_P99_MS and cpu_pct <= TARGET_CPU_PCT and per_sample >= MIN_PER_SAMPLE
     return (f'targets_met: {"yes" if met else "no"} '
-            f'(p99 <= {TARGET_P99_MS:g} ms, <= {TARGET_CPU_PCT:g} % of a core per battery)')
+            f'(p99 <= {TARGET_P99_MS:g} ms, <= {TARGET_CPU_PCT:g} % of a core per battery, '
+            f'estimates_per_sample >= {MIN_PER_SAMPLE:g})')
 
 
 # Figures printed with the values of every run as well (`<name>_runs`) when repeated.
@@ -525,29 +540,30 @@ def _numbers(text: str) -> list[float] | None:
         return None
 
 
-def print_medians(runs: list[dict[str, str]], prefix: str = '') -> dict[str, float]:
+def print_medians(runs: list[dict[str, str]], suffix: str = '') -> dict[str, float]:
     """Print the figures of repeated runs: each number the median of the runs (a line of
     numbers position by position), text as the first run has it; return the single numbers."""
     out: dict[str, float] = {}
-    print(f'{prefix}repeats: {len(runs)}')
+    print(f'repeats{suffix}: {len(runs)}')
     for name, first in runs[0].items():
         if name == 'targets_met':
             continue
         values = [_numbers(r.get(name, '')) for r in runs]
         if name == 'load_average_at_start' or any(v is None or not v for v in values) \
                 or len({len(v) for v in values if v is not None}) != 1:
-            print(f'{prefix}{name}: {first}')
+            print(f'{name}{suffix}: {first}')
             continue
         medians = np.median(np.array(values, dtype=float), axis=0)
         # As many decimals as the runs print (a median of two may need one more: rounded).
         decimals = [len(t.partition('.')[2]) for t in first.split()]
         text = ' '.join(f'{m:.{d}f}' for m, d in zip(medians, decimals))
-        print(f'{prefix}{name}: {text}')
+        print(f'{name}{suffix}: {text}')
         if len(medians) == 1:
             out[name] = float(medians[0])
         if name in KEY_FIGURES:
-            print(f'{prefix}{name}_runs: ' + ' '.join(r[name] for r in runs))
-    print(prefix + _targets_line(out['latency_p99_ms'], out['cpu_per_battery_pct']))
+            print(f'{name}_runs{suffix}: ' + ' '.join(r[name] for r in runs))
+    print(_named(_targets_line(out['latency_p99_ms'], out['cpu_per_battery_pct'],
+                               out['estimates_per_sample']), suffix))
     return out
 
 
@@ -580,13 +596,13 @@ def run_with_floor(args: argparse.Namespace) -> int:
     for _ in range(max(args.repeats, 1)):
         floor: dict[str, str] = {}
         mine: dict[str, str] = {}
-        if run_bench(floor_args, floor, prefix='rcl_floor_', quiet=repeated) or \
+        if run_bench(floor_args, floor, suffix='_rcl_floor', quiet=repeated) or \
                 run_bench(args, mine, quiet=repeated):
             return 1
         floors.append(floor)
         ours.append(mine)
     if repeated:
-        print_medians(floors, 'rcl_floor_')
+        print_medians(floors, '_rcl_floor')
         print_medians(ours)
     ratios = [float(o['cpu_per_battery_pct']) / float(f['cpu_per_battery_pct'])
               for f, o in zip(floors, ours)]

@@ -66,12 +66,21 @@ class SocEstimate:
     status_message: str = ''
 
 
+SKIP_NON_FINITE = 'non-finite'
+SKIP_IMPLAUSIBLE = 'implausible voltage'
+SKIP_DUPLICATE = 'duplicate stamp'
+SKIP_BACKWARDS = 'stamp going backwards'
+SKIP_KINDS = (SKIP_NON_FINITE, SKIP_IMPLAUSIBLE, SKIP_DUPLICATE, SKIP_BACKWARDS)
+
+
 @dataclass(frozen=True)
 class Skipped:
-    """A sample the tracker refused, and why (for a throttled warning)."""
+    """A sample the tracker refused: which kind of problem (one of `SKIP_KINDS`, so that a node
+    can throttle its warnings per kind) and why, in words."""
 
     t_s: float
     reason: str
+    kind: str
 
 
 @dataclass(frozen=True)
@@ -205,22 +214,24 @@ class SocTracker:
         """True once the first good sample has been seen."""
         return self._last is not None
 
-    def check(self, sample: Sample) -> str:
-        """Return why `sample` cannot be used, or '' when it can."""
+    def check(self, sample: Sample) -> tuple[str, str]:
+        """Return `(kind, reason)` of why `sample` cannot be used, or `('', '')` when it can."""
         self._take_from_core()
         isfinite = math.isfinite
         if not (isfinite(sample.t_s) and isfinite(sample.voltage_v)
                 and isfinite(sample.current_a)):
-            return (f'non-finite sample (t={sample.t_s}, v={sample.voltage_v}, '
-                    f'i={sample.current_a})')
+            return SKIP_NON_FINITE, (f'non-finite sample (t={sample.t_s}, '
+                                     f'v={sample.voltage_v}, i={sample.current_a})')
         if not self._v_low <= sample.voltage_v <= self._v_high:
-            return (f'voltage {sample.voltage_v:.3f} V outside the plausible range '
-                    f'{self._v_low:.1f}..{self._v_high:.1f} V of battery '
-                    f'{self.battery.name!r} (wrong unit or sensor fault?)')
+            return SKIP_IMPLAUSIBLE, (
+                f'voltage {sample.voltage_v:.3f} V outside the plausible range '
+                f'{self._v_low:.1f}..{self._v_high:.1f} V of battery '
+                f'{self.battery.name!r} (wrong unit or sensor fault?)')
         if self._last is not None and sample.t_s <= self._last.t_s:
-            kind = 'duplicate' if sample.t_s == self._last.t_s else 'going backwards'
-            return (f'time stamp {kind}: {sample.t_s:.6f} s after {self._last.t_s:.6f} s')
-        return ''
+            kind = SKIP_DUPLICATE if sample.t_s == self._last.t_s else SKIP_BACKWARDS
+            what = 'duplicate' if kind == SKIP_DUPLICATE else 'going backwards'
+            return kind, f'time stamp {what}: {sample.t_s:.6f} s after {self._last.t_s:.6f} s'
+        return '', ''
 
     def update(self, sample: Sample) -> SocEstimate | Skipped:
         """Process one sample; return the new estimate or why the sample was skipped."""
@@ -254,9 +265,9 @@ class SocTracker:
 
     def _update(self, sample: Sample) -> SocEstimate | Skipped:
         """`update` on the Python path."""
-        reason = self.check(sample)
-        if reason:
-            return Skipped(sample.t_s, reason)
+        kind, reason = self.check(sample)
+        if kind:
+            return Skipped(sample.t_s, reason, kind)
         model = self.model
         est = self._estimator
         if self._last is None:

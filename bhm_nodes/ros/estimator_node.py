@@ -32,8 +32,8 @@ from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES, LevelWithHysteresis
 from bhm_nodes.core.alerts import Thresholds
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
-from bhm_nodes.core.tracker import (STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample, Skipped,
-                                    SocEstimate, SocTracker, TrackerConfig)
+from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
+                                    Skipped, SocEstimate, SocTracker, TrackerConfig)
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMPLE_PATH_PARAM,
                                   SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param, Throttle,
@@ -87,7 +87,9 @@ class EstimatorNode(Node):
         self.eod_timeout_s = p['eod_timeout_s']
         self.eod_warning = (0, '', -math.inf)   # level, message, wall time received
         self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
-        self.skip_throttle = Throttle(5.0)
+        self.skip_throttles = {kind: Throttle(5.0) for kind in SKIP_KINDS}
+        self.skips_by_kind = dict.fromkeys(SKIP_KINDS, 0)
+        self.skipped_at_diagnostics = 0   # n_skipped when diagnostics were last published
         self.error_throttle = Throttle(5.0)
         self.status_throttle = Throttle(5.0)
         self.n_used = 0
@@ -164,15 +166,16 @@ class EstimatorNode(Node):
         super().destroy_node()
 
     def process(self, sample: Sample) -> SocEstimate | None:
-        """Every sample of both sample paths: the estimate to publish, or None (a throttled
-        warning says why the sample was not used)."""
+        """Every sample of both sample paths: the estimate to publish, or None (a warning,
+        throttled per kind of problem, says why the sample was not used)."""
         try:
             result = self.tracker.update(sample)
             if isinstance(result, Skipped):
                 self.n_skipped += 1
+                self.skips_by_kind[result.kind] += 1
                 self.last_skip = result.reason
-                if self.skip_throttle.ready():
-                    self.get_logger().warn(f'skipped sample: {result.reason} '
+                if self.skip_throttles[result.kind].ready():   # each kind of problem is told
+                    self.get_logger().warn(f'skipped sample ({result.kind}): {result.reason} '
                                            f'({self.n_skipped} skipped so far)')
                 return None
             self.n_used += 1
@@ -256,7 +259,11 @@ class EstimatorNode(Node):
         values = {'estimator': self.estimator_name, 'samples_used': str(self.n_used + n_fast),
                   'samples_skipped': str(self.n_skipped), 'last_skip_reason': self.last_skip,
                   'samples_fast_path': str(n_fast),
-                  'reinitializations': str(self.tracker.reinitializations)}
+                  'reinitializations': str(self.tracker.reinitializations),
+                  **{'skipped_' + kind.replace(' ', '_').replace('-', '_'): str(n)
+                     for kind, n in self.skips_by_kind.items()}}
+        newly_skipped = self.n_skipped - self.skipped_at_diagnostics
+        self.skipped_at_diagnostics = self.n_skipped
         if self.last is None:
             status, message = STATUS_WARN, 'no valid sample yet'
         else:
@@ -278,6 +285,9 @@ class EstimatorNode(Node):
                 status, message = STATUS_WARN, f'prognoser: {rul_text}'
             if self.last.status != STATUS_OK and status == STATUS_OK:
                 status, message = self.last.status, self.last.status_message
+            if newly_skipped and status == STATUS_OK:
+                status, message = STATUS_WARN, (f'{newly_skipped} samples skipped since the '
+                                                f'last report: {self.last_skip}')
             if age > self.silence_timeout_s:
                 status, message = STATUS_ERROR, f'no battery/state for {age:.1f} s'
         array = DiagnosticArray()

@@ -9,8 +9,10 @@ from pathlib import Path
 
 import pytest
 from bhm_msgs.msg import SocEstimate
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from bhm_nodes.core.battery import load_battery
+from bhm_nodes.core.tracker import SKIP_KINDS
 from bhm_nodes.paths import packaged_battery_file, sample_bag
 
 from .conftest import BIN, Graph, Probe
@@ -47,7 +49,8 @@ def test_estimator_skips_bad_samples_and_keeps_running(graph: Graph, probe: Prob
     data = [bad.get(k, row) for k, row in enumerate(rows)]
     csv = write_flight_csv(tmp_path / 'bad.csv', data)
     probe.subscribe('/b1/bhm/soc', SocEstimate)
-    graph.start('estimator', 'estimator', {'initial_soc': 0.9})
+    probe.subscribe('/diagnostics', DiagnosticArray)
+    graph.start('estimator', 'estimator', {'initial_soc': 0.9, 'diagnostics_period_s': 0.3})
     probe.wait_for_publishers({'/b1/bhm/soc': 1})
     graph.start('replay', 'sensor_replay', {'file': str(csv), 'rate': 10.0,
                                             'wait_for_subscribers': 1, 'start_delay_s': 1.0})
@@ -58,10 +61,29 @@ def test_estimator_skips_bad_samples_and_keeps_running(graph: Graph, probe: Prob
     assert len(socs) == good, graph.log('estimator')
     assert graph.procs['estimator'].poll() is None
     log = graph.log('estimator')
-    assert 'skipped sample' in log
+    for kind in SKIP_KINDS:   # each kind of problem is told, however close together they come
+        assert f'skipped sample ({kind})' in log, log
+    # ... and the diagnostics count them by kind and warn while they come.
+    probe.wait_for(lambda: counts(probe).get('samples_skipped') == '5', timeout_s=5)
+    assert {k: v for k, v in counts(probe).items() if k.startswith('skipped_')} == {
+        'skipped_non_finite': '2', 'skipped_implausible_voltage': '1',
+        'skipped_duplicate_stamp': '1', 'skipped_stamp_going_backwards': '1'}
+    assert any(s.level == DiagnosticStatus.WARN and 'samples skipped since the last report' in
+               s.message for s in estimator_statuses(probe))
     # The state is sane after the bad samples: the SOC keeps following the discharge.
     assert all(math.isfinite(m.soc) and 0.0 <= m.soc <= 1.0 for m in socs)
     assert abs(socs[-1].soc - (0.9 - 300 * 0.1 * 15.0 / (6.0 * 3600.0))) < 0.01
+
+
+def estimator_statuses(probe: Probe) -> list[DiagnosticStatus]:
+    return [s for a in probe.get('/diagnostics') for s in a.status
+            if s.name == 'bhm/b1/estimator']
+
+
+def counts(probe: Probe) -> dict[str, str]:
+    """The values of the estimator's latest diagnostics."""
+    statuses = estimator_statuses(probe)
+    return {v.key: v.value for v in statuses[-1].values} if statuses else {}
 
 
 def run_node(executable: str, env: dict[str, str], *params: str,

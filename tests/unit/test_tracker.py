@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from bhm_nodes.core.battery import Battery, load_battery
-from bhm_nodes.core.tracker import (STATUS_OK, STATUS_WARN, Sample, Skipped, SocEstimate,
-                                    SocTracker, TrackerConfig, polarized_states,
+from bhm_nodes.core.tracker import (SKIP_BACKWARDS, SKIP_DUPLICATE, SKIP_IMPLAUSIBLE,
+                                    SKIP_NON_FINITE, STATUS_OK, STATUS_WARN, Sample, Skipped,
+                                    SocEstimate, SocTracker, TrackerConfig, polarized_states,
                                     state_from_voltage)
 from bhm_nodes.paths import packaged_battery_file
 
@@ -45,18 +46,18 @@ def test_given_initial_soc_is_used(battery: Battery) -> None:
     assert isinstance(est, SocEstimate) and est.soc == pytest.approx(0.42)
 
 
-@pytest.mark.parametrize('bad, reason', [
-    (Sample(1.0, math.nan, 10.0), 'non-finite'),
-    (Sample(1.0, 22.0, math.inf), 'non-finite'),
-    (Sample(math.nan, 22.0, 10.0), 'non-finite'),
-    (Sample(0.5, 22.0, 10.0), 'going backwards'),
-    (Sample(0.9, 22.0, 10.0), 'going backwards'),
-    (Sample(1.0, 22.0, 10.0), 'duplicate'),
-    (Sample(1.5, 22000.0, 10.0), 'wrong unit'),
-    (Sample(1.5, 0.0, 10.0), 'plausible range'),
+@pytest.mark.parametrize('bad, reason, kind', [
+    (Sample(1.0, math.nan, 10.0), 'non-finite', SKIP_NON_FINITE),
+    (Sample(1.0, 22.0, math.inf), 'non-finite', SKIP_NON_FINITE),
+    (Sample(math.nan, 22.0, 10.0), 'non-finite', SKIP_NON_FINITE),
+    (Sample(0.5, 22.0, 10.0), 'going backwards', SKIP_BACKWARDS),
+    (Sample(0.9, 22.0, 10.0), 'going backwards', SKIP_BACKWARDS),
+    (Sample(1.0, 22.0, 10.0), 'duplicate', SKIP_DUPLICATE),
+    (Sample(1.5, 22000.0, 10.0), 'wrong unit', SKIP_IMPLAUSIBLE),
+    (Sample(1.5, 0.0, 10.0), 'plausible range', SKIP_IMPLAUSIBLE),
 ])
 def test_bad_samples_are_skipped_with_a_reason_and_the_state_is_kept(
-        battery: Battery, bad: Sample, reason: str) -> None:
+        battery: Battery, bad: Sample, reason: str, kind: str) -> None:
     tracker = SocTracker(battery, TrackerConfig())
     tracker.update(Sample(0.0, rested_voltage(battery, 0.8), 5.0))
     good = tracker.update(Sample(1.0, rested_voltage(battery, 0.8, 10.0), 10.0))
@@ -64,6 +65,7 @@ def test_bad_samples_are_skipped_with_a_reason_and_the_state_is_kept(
     out = tracker.update(bad)
     assert isinstance(out, Skipped)
     assert reason in out.reason
+    assert out.kind == kind
     after = tracker.update(Sample(2.0, rested_voltage(battery, 0.8, 10.0), 10.0))
     assert isinstance(after, SocEstimate)
     assert abs(after.soc - good.soc) < 0.01
