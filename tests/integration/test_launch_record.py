@@ -7,13 +7,14 @@ from pathlib import Path
 
 import pytest
 from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.io import read_recording, typestore
 from bhm_nodes.paths import packaged_battery_file, sample_bag, share_file
 from bhm_nodes.run_summary import summarize_bag
 
-from .conftest import BIN, Graph
+from .conftest import BIN, Graph, Probe
 
 
 def topic_counts(bag: Path) -> dict[str, int]:
@@ -65,6 +66,31 @@ def test_recorder_closes_a_valid_bag_on_a_signal_and_loses_nothing(
     # The bag replays: its battery/state reads back as the original recording.
     replayed = read_recording(bag, topic='/b1/battery/state')
     assert replayed.voltage_v.tolist() == read_recording(sample_bag()).voltage_v.tolist()
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_messages_stream_leaves_a_valid_bag_with_no_gap(
+        graph: Graph, probe: Probe, tmp_path: Path, sig: signal.Signals) -> None:
+    """Stopped in the middle of a flight: the bag opens and holds the flight's first messages,
+    every one of them up to where it stopped, at least all that another subscriber had by then."""
+    bag = tmp_path / 'rec'
+    probe.subscribe('/b1/battery/state', BatteryState)
+    rec = graph.start('recorder', 'recorder', {'output': str(bag)})
+    graph.start('replay', 'sensor_replay', {'file': str(sample_bag()), 'rate': 20.0,
+                                            'wait_for_subscribers': 2, 'start_delay_s': 2.0})
+    assert probe.wait_for(lambda: len(probe.get('/b1/battery/state')) >= 400, timeout_s=60)
+    seen = len(probe.get('/b1/battery/state'))
+    rec.send_signal(sig)
+    assert rec.wait(timeout=15) == 0, graph.log('recorder')
+    assert graph.procs['replay'].poll() is None   # the flight was still streaming
+    original = read_recording(sample_bag())
+    recorded = read_recording(bag, topic='/b1/battery/state')
+    k = len(recorded.voltage_v)
+    assert seen <= k < len(original.voltage_v)
+    assert recorded.voltage_v.tolist() == original.voltage_v[:k].tolist()
+    assert recorded.time_s.tolist() == original.time_s[:k].tolist()
+    counts = topic_counts(bag)
+    assert abs(counts['/b1/truth/battery_state'] - k) <= 50   # the two topics stop together
 
 
 def test_recorder_refuses_to_overwrite(ros_env: dict[str, str], tmp_path: Path) -> None:

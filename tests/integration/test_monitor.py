@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import math
+import os
+import pty
+import re
 import signal
 import subprocess
 import threading
@@ -174,3 +177,93 @@ def test_bad_messages_never_stop_the_monitor(probe: Probe, ros_env: dict[str, st
     finally:
         code, stderr = monitor.stop()
     assert code == 0 and 'Traceback' not in stderr, stderr
+
+
+def emulate_terminal(data: str) -> list[str]:
+    """The screen the control codes `Screen` writes leave on a terminal: cursor home, erase to
+    the end of the line and of the screen, the whole screen; colours and the cursor's visibility
+    change no text (a pty turns each line feed into a carriage return and a line feed)."""
+    lines, row, col, i = [''], 0, 0, 0
+    while i < len(data):
+        if data[i] == '\x1b':
+            code = re.match(r'\x1b\[(\??)([0-9;]*)([A-Za-z])', data[i:])
+            assert code is not None, f'unknown control code {data[i:i + 8]!r}'
+            private, params, command = code.groups()
+            i += code.end()
+            if private or command == 'm':
+                continue
+            if command == 'H':
+                row = col = 0
+            elif command == 'K':
+                lines[row] = lines[row][:col]
+            elif command == 'J' and params == '2':
+                lines = [''] * len(lines)
+            elif command == 'J':
+                del lines[row + 1:]
+                lines[row] = lines[row][:col]
+            else:
+                raise AssertionError(f'unexpected control code {code.group()!r}')
+            continue
+        ch = data[i]
+        i += 1
+        if ch == '\r':
+            col = 0
+        elif ch == '\n':
+            row += 1
+            lines += [''] * (row + 1 - len(lines))
+        else:
+            line = lines[row].ljust(col)
+            lines[row] = line[:col] + ch + line[col + 1:]
+            col += 1
+    return lines
+
+
+def test_on_a_terminal_the_monitor_refreshes_in_place(probe: Probe,
+                                                      ros_env: dict[str, str]) -> None:
+    """Without --plain on a terminal (a pty): every refresh overwrites the last, so the screen
+    holds one block however long it runs, and its colours; the cursor is given back at exit."""
+    publisher = probe.node.create_publisher(SocEstimate, '/b6/bhm/soc', LATCHED)
+    publisher.publish(soc_msg(0.55, 'b6'))
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([str(BIN / 'bhm-monitor'), '--battery', 'b6', '--period-s', '0.2',
+                             '--silence-s', '1.5', '--duration-s', '6'], env=ros_env,
+                            stdin=subprocess.DEVNULL, stdout=slave, stderr=subprocess.PIPE)
+    os.close(slave)
+    chunks: list[bytes] = []
+
+    def read() -> None:
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:   # EIO: the monitor closed the terminal
+                return
+            if not chunk:
+                return
+            chunks.append(chunk)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        time.sleep(2.5)
+        publisher.publish(soc_msg(0.45, 'b6'))   # then nothing: SILENT after 1.5 s
+        code = proc.wait(timeout=60)
+        reader.join(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        os.close(master)
+    assert proc.stderr is not None
+    stderr = proc.stderr.read().decode()
+    proc.stderr.close()
+    assert code == 0 and 'Traceback' not in stderr, stderr
+    text = b''.join(chunks).decode()
+    assert text.count('\x1b[H') >= 15, text            # about 30 refreshes in 6 s
+    assert text.startswith('\x1b[?25l\x1b[2J') and text.rstrip().endswith('\x1b[?25h')
+    screen = [line for line in emulate_terminal(text) if line.strip()]
+    assert sum(line.startswith('bhm-monitor ') for line in screen) == 1, screen
+    rows = [line for line in screen if line.startswith('b6')]
+    assert len(rows) == 1, screen
+    assert row(rows[0], 'b6')[1] == 'SILENT' and row(rows[0], 'b6')[3] == '45.0 ± 1.0 %', screen
+    assert '\x1b[1;31m' in text                        # the silent row in red
+    assert any('55.0 ± 1.0 %' in frame for frame in text.split('\x1b[H'))   # shown before
