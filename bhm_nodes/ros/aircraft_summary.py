@@ -7,6 +7,7 @@ worst warning) on every update, and one `/diagnostics` status for the aircraft.
 from __future__ import annotations
 
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -23,6 +24,8 @@ PARAMS = (
     Param('method', '', "prediction method to summarize; '' = the first one each battery sends"),
     Param('stale_after_s', 30.0, 'a battery silent this long (stamp time) is reported stale, s',
           0.1, 3600.0),
+    Param('silence_timeout_s', 60.0, 'no prediction from any battery for this long (wall time, '
+          's) makes the diagnostics ERROR', 0.1, 3600.0),
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
 )
 
@@ -39,6 +42,8 @@ class AircraftSummaryNode(Node):
         except ValueError as err:
             raise ConfigError(f"parameter 'batteries': {err}") from err
         self.method = p['method']
+        self.silence_timeout_s = p['silence_timeout_s']
+        self.last_wall = math.nan   # monotonic time of the last prediction received
         self.pub = self.create_publisher(EodPredictionMsg, 'bhm/aircraft/eod', OUTPUT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', INTERNAL_QOS)
         for battery in ids:
@@ -52,6 +57,7 @@ class AircraftSummaryNode(Node):
     def on_eod(self, battery: str, msg: EodPredictionMsg) -> None:
         """One battery's prediction in; the aircraft's summary out."""
         try:
+            self.last_wall = time.monotonic()
             if not self.method:
                 self.method = msg.method
             if msg.method != self.method:
@@ -84,7 +90,9 @@ class AircraftSummaryNode(Node):
                 self.get_logger().error(f'prediction dropped after an error: {err}')
 
     def publish_diagnostics(self) -> None:
-        """The aircraft's status: limiting battery, RUL, stale batteries."""
+        """The aircraft's status: limiting battery, RUL, stale batteries, silence (stale
+        batteries are told by stamps, relative to the newest: when all fall silent, wall time
+        tells it)."""
         status = self.summary.status()
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
@@ -97,6 +105,11 @@ class AircraftSummaryNode(Node):
                        + (f'; stale: {", ".join(status.stale)}' if status.stale else ''))
             values = {'limiting_battery': status.limiting_battery,
                       'rul_s': f'{status.rul_mean_s:.1f}', 'stale': ','.join(status.stale)}
+            age = time.monotonic() - self.last_wall
+            values['message_age_s'] = f'{age:.2f}'
+            if age > self.silence_timeout_s:
+                level, message = STATUS_ERROR, (f'no prediction from any battery for {age:.1f} s '
+                                                f'(last: {message})')
         array.status = [conv.diagnostic_status(name='bhm/aircraft', hardware_id='aircraft',
                                                status=level, message=message, values=values)]
         self.diag_pub.publish(array)
