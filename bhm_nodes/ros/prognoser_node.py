@@ -6,14 +6,14 @@ is `bhm_nodes.core.prognostics.Prognoser`, as in the offline tools.
 
 `sample_path` says how the estimates come in: `rcl` (the default), the C extension's
 `EstimateLoop` on this node's rcl handle, which takes each SocEstimate in C on a thread of its
-own and passes its fields to `on_estimate` (an estimator at 400 Hz costs this node a few percent
-of a core instead of half of one through rclpy); `rclpy`, an rclpy subscription (`on_soc`).
+own and passes its fields to `on_estimate` (an estimator at 400 Hz costs this node about a
+tenth of a core, against 41 % through rclpy); `rclpy`, an rclpy subscription (`on_soc`).
 Both run the same `process` on every estimate.
 
 The node lowers its own scheduling priority (`nice`, 10 by default): its predictions come in
 bursts, and on a companion computer with few cores they must not delay the estimators, the flight
 stack or the sensor drivers (measured: four prognosers at niceness 0 raise the estimators' p99
-latency at 400 Hz from about 0.9 to 4.8 ms on two cores).
+latency at 400 Hz to 4.2-4.8 ms on two cores, against 0.9-2.3 ms at niceness 10).
 """
 from __future__ import annotations
 
