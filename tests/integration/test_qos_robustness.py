@@ -134,13 +134,24 @@ def test_gap_and_drop_out_are_reported_and_the_filter_carries_on(graph: Graph,
     assert math.isfinite(last.soc_std) and graph.procs['estimator'].poll() is None
 
 
-def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: Probe) -> None:
+# SOC alone sets the levels (the RUL thresholds are never crossed), then RUL against a reserve
+# alone (SOC never below 0): either way ok -> low -> critical reaches every output.
+WARNING_THRESHOLDS = {
+    'soc': {'soc_warn': 0.5, 'soc_critical': 0.3, 'rul_reserve_s': 0.0, 'rul_warn_s': 0.0,
+            'rul_critical_s': 0.0, 'rul_statistic': 'mean'},
+    'rul': {'soc_warn': 0.0, 'soc_critical': 0.0, 'rul_reserve_s': 120.0, 'rul_warn_s': 120.0,
+            'rul_critical_s': 60.0, 'rul_statistic': 'mean'},
+}
+
+
+@pytest.mark.parametrize('quantity', ['soc', 'rul'])
+def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: Probe,
+                                                          quantity: str) -> None:
     """Thresholds set so the sample flight crosses them: ok -> low -> critical, no flicker."""
     for topic, kind in (('/b1/bhm/battery_state', BatteryState), ('/b1/bhm/eod', EodPrediction),
                         ('/diagnostics', DiagnosticArray)):
         probe.subscribe(topic, kind)
-    thresholds = {'soc_warn': 0.5, 'soc_critical': 0.3, 'rul_reserve_s': 120.0,
-                  'rul_warn_s': 120.0, 'rul_critical_s': 60.0, 'rul_statistic': 'mean'}
+    thresholds = WARNING_THRESHOLDS[quantity]
     graph.start('estimator', 'estimator', {'eod_timeout_s': 60.0, **thresholds})
     graph.start('prognoser', 'prognoser', {'period_s': 10.0, 'methods': ['unscented'],
                                            **thresholds})
@@ -166,6 +177,8 @@ def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: P
     assert levels[0] == EodPrediction.WARNING_NONE and levels[-1] == EodPrediction.WARNING_CRITICAL
     assert levels == sorted(levels)     # hysteresis: the level only rises on a discharge
     assert 'critical' in eods[-1].warning_message
+    told = eods[-1].warning_message.split(' ')[0]
+    assert told == quantity.upper(), eods[-1].warning_message   # it says what set the level
     assert {DiagnosticStatus.WARN, DiagnosticStatus.ERROR} <= warning_levels(probe)
     prog = [s for a in probe.get('/diagnostics') for s in a.status if s.name == 'bhm/b1/prognoser']
     assert prog[-1].level == DiagnosticStatus.ERROR
