@@ -383,7 +383,7 @@ def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
         if figures is not None:
             figures[name] = value
         if not quiet:
-            print(_named(line, suffix))
+            print(f'{name}{suffix}: {value}')
     tmp = Path(tempfile.mkdtemp(prefix='bhm-latency-'))
     domain = 150 + os.getpid() % 80
     os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_HOME': str(tmp / 'ros_home'),
@@ -481,7 +481,8 @@ def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
         emit(f'load_average_at_start: {" ".join(load_avg)}')
         emit(f'samples: {samples}')
         emit(f'estimates: {allrows.shape[0]}')
-        emit(f'estimates_per_sample: {allrows.shape[0] / max(samples, 1):.4f}')
+        per_sample = allrows.shape[0] / max(samples, 1)
+        emit(f'estimates_per_sample: {per_sample:.4f}')
         emit(f'latency_p50_ms: {_ms(lat, 50):.3f}')
         emit(f'latency_p99_ms: {_ms(lat, 99):.3f}')
         emit(f'latency_max_ms: {lat.max() * 1e-6:.3f}')
@@ -506,8 +507,7 @@ def run_bench(args: argparse.Namespace, figures: dict[str, str] | None = None,
         emit(f'receiver: {args.receiver}')
         emit(f'receiver_cpu_pct: {pct[receiver_pid]:.1f}')
         emit(f'driver_late_p99_ms: {done["late_p99_ms"]:.3f}')
-        emit(_targets_line(_ms(lat, 99), float(np.mean(cpu)),
-                           allrows.shape[0] / max(samples, 1)))
+        emit(_targets_line(_ms(lat, 99), float(np.mean(cpu)), per_sample))
         ok = True
         return 0
     finally:

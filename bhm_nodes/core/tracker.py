@@ -228,8 +228,8 @@ class SocTracker:
                 f'{self._v_low:.1f}..{self._v_high:.1f} V of battery '
                 f'{self.battery.name!r} (wrong unit or sensor fault?)')
         if self._last is not None and sample.t_s <= self._last.t_s:
-            kind = SKIP_DUPLICATE if sample.t_s == self._last.t_s else SKIP_BACKWARDS
-            what = 'duplicate' if kind == SKIP_DUPLICATE else 'going backwards'
+            kind, what = ((SKIP_DUPLICATE, 'duplicate') if sample.t_s == self._last.t_s
+                          else (SKIP_BACKWARDS, 'going backwards'))
             return kind, f'time stamp {what}: {sample.t_s:.6f} s after {self._last.t_s:.6f} s'
         return '', ''
 

@@ -186,8 +186,9 @@ def raise_niceness(nice: int) -> tuple[int, str]:
 
     On Linux niceness belongs to each thread, and the middleware's threads exist before a node is
     made, so each of /proc/self/task is set; threads made afterwards inherit their creator's."""
-    if not 0 <= nice <= 19:
-        msg = f'niceness must be within 0..19, got {nice}'
+    low, high = int(NICE_PARAM.low), int(NICE_PARAM.high)   # type: ignore[arg-type]
+    if not low <= nice <= high:
+        msg = f'niceness must be within {low}..{high}, got {nice}'
         raise ConfigError(msg)
     try:
         threads = [int(t) for t in os.listdir('/proc/self/task')]

@@ -132,6 +132,10 @@ class Probe:
         with self.lock:
             return list(self.messages[topic])
 
+    def statuses(self, name: str) -> list[Any]:
+        """The DiagnosticStatus entries named `name` received on /diagnostics so far."""
+        return [s for a in self.get('/diagnostics') for s in a.status if s.name == name]
+
     def wait_for(self, condition: Callable[[], bool], timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

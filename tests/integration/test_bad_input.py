@@ -69,20 +69,15 @@ def test_estimator_skips_bad_samples_and_keeps_running(graph: Graph, probe: Prob
         'skipped_non_finite': '2', 'skipped_implausible_voltage': '1',
         'skipped_duplicate_stamp': '1', 'skipped_stamp_going_backwards': '1'}
     assert any(s.level == DiagnosticStatus.WARN and 'samples skipped since the last report' in
-               s.message for s in estimator_statuses(probe))
+               s.message for s in probe.statuses('bhm/b1/estimator'))
     # The state is sane after the bad samples: the SOC keeps following the discharge.
     assert all(math.isfinite(m.soc) and 0.0 <= m.soc <= 1.0 for m in socs)
     assert abs(socs[-1].soc - (0.9 - 300 * 0.1 * 15.0 / (6.0 * 3600.0))) < 0.01
 
 
-def estimator_statuses(probe: Probe) -> list[DiagnosticStatus]:
-    return [s for a in probe.get('/diagnostics') for s in a.status
-            if s.name == 'bhm/b1/estimator']
-
-
 def counts(probe: Probe) -> dict[str, str]:
     """The values of the estimator's latest diagnostics."""
-    statuses = estimator_statuses(probe)
+    statuses = probe.statuses('bhm/b1/estimator')
     return {v.key: v.value for v in statuses[-1].values} if statuses else {}
 
 

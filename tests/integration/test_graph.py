@@ -93,6 +93,6 @@ def thread_niceness(pid: int) -> list[int]:
 
 
 def _debug_counts(probe: Probe) -> str:
-    diag = [s for a in probe.get('/diagnostics') for s in a.status if s.name == 'bhm/b1/estimator']
+    diag = probe.statuses('bhm/b1/estimator')
     used = {kv.key: kv.value for kv in diag[-1].values} if diag else {}
     return f"estimator used {used.get('samples_used')} skipped {used.get('samples_skipped')}"

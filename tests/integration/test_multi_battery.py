@@ -75,7 +75,7 @@ def test_the_aircraft_diagnostics_say_when_every_battery_fell_silent(graph: Grap
     pub.publish(msg)
 
     def aircraft() -> list[DiagnosticStatus]:
-        return [s for a in probe.get('/diagnostics') for s in a.status if s.name == 'bhm/aircraft']
+        return probe.statuses('bhm/aircraft')
 
     assert probe.wait_for(lambda: any('limited by b1' in s.message for s in aircraft()), 10)
     assert probe.wait_for(lambda: aircraft()[-1].level == DiagnosticStatus.ERROR, 10)

@@ -61,8 +61,7 @@ def wait_for_estimate_at(probe: Probe, t_s: float, timeout_s: float = 20.0) -> S
 
 
 def estimator_statuses(probe: Probe) -> list[DiagnosticStatus]:
-    return [s for a in probe.get('/diagnostics') for s in a.status
-            if s.name == 'bhm/b1/estimator']
+    return probe.statuses('bhm/b1/estimator')
 
 
 def warning_levels(probe: Probe) -> set[bytes]:
@@ -180,5 +179,5 @@ def test_warnings_reach_battery_state_eod_and_diagnostics(graph: Graph, probe: P
     told = eods[-1].warning_message.split(' ')[0]
     assert told == quantity.upper(), eods[-1].warning_message   # it says what set the level
     assert {DiagnosticStatus.WARN, DiagnosticStatus.ERROR} <= warning_levels(probe)
-    prog = [s for a in probe.get('/diagnostics') for s in a.status if s.name == 'bhm/b1/prognoser']
+    prog = probe.statuses('bhm/b1/prognoser')
     assert prog[-1].level == DiagnosticStatus.ERROR
