@@ -2,8 +2,8 @@
 prognoser publish the same.
 
 Two estimator processes, one per path, get the same BatteryState samples (a slice of the
-shipped flight with a NaN, a stamp going backwards and a wrong-unit voltage among them, from a
-reliable publisher that keeps them all) and must answer every good sample with the same
+shipped flight with a NaN, a stamp going backwards and a wrong-unit voltage among them, paced so
+that a best-effort subscription loses none) and must answer every good sample with the same
 SocEstimate and the same output BatteryState, field for field. The rcl path takes most samples
 through the tracker's C step without Python (its diagnostics count them), the rclpy path runs
 `process` on each; SOC thresholds inside the flight's SOC range make the warning level (and
@@ -59,6 +59,51 @@ def differing_fields(a: Any, b: Any) -> list[str]:
     return [f for f in a.get_fields_and_field_types() if not same(getattr(a, f), getattr(b, f))]
 
 
+def battery_state(sample: Sample) -> BatteryState:
+    """The BatteryState a pack with six cells and a serial number would send for `sample`."""
+    msg = conv.battery_state_from_sample(sample, frame_id='pack')
+    msg.serial_number = 'SN-1'
+    msg.cell_voltage = [sample.voltage_v / 6.0] * 6 if math.isfinite(sample.voltage_v) else []
+    return msg
+
+
+def send_paced(probe: Probe, pubs: list[Any], sent: list[Sample], good: list[int],
+               chunk: int = 25) -> None:
+    """Publish `sent` to every estimator, a chunk at a time, each once the last is answered.
+
+    The estimators subscribe best effort, so nothing is resent: the first sample can go before
+    an estimator's reader has matched this writer (the writer matching the reader first), and
+    a burst of hundreds can overflow a socket buffer on a slow machine. The first sample is
+    sent again until it is answered (a resend after a slow answer is skipped as a duplicate
+    stamp, so it publishes nothing), then chunks of `chunk` wait for every good sample so far.
+    """
+    def answered(n: int) -> bool:
+        return all(len(probe.get(f'/{p}/bhm/soc')) >= n
+                   and len(probe.get(f'/{p}/bhm/battery_state')) >= n for p in PATHS)
+
+    def received(path: str) -> str:
+        last = next((dict((kv.key, kv.value) for kv in st.values)
+                     for st in reversed(probe.statuses(f'bhm/{path}/estimator'))), {})
+        return f"used {last.get('samples_used')}, skipped {last.get('samples_skipped')}"
+
+    assert good[0] == 0
+    for _ in range(5):
+        for pub in pubs:
+            pub.publish(battery_state(sent[0]))
+        if probe.wait_for(lambda: answered(1), 4.0):
+            break
+    for start in range(1, len(sent), chunk):
+        for sample in sent[start:start + chunk]:
+            msg = battery_state(sample)
+            for pub in pubs:
+                pub.publish(msg)
+        n = sum(1 for k in good if k < start + chunk)
+        assert probe.wait_for(lambda: answered(n), 30.0), \
+            (f'samples up to {start + chunk} sent, {n} good: ' + '; '.join(
+                f"{p} published {len(probe.get(f'/{p}/bhm/soc'))} estimates ({received(p)})"
+                for p in PATHS))
+
+
 def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe) -> None:
     probe.subscribe('/diagnostics', DiagnosticArray)
     for path in PATHS:
@@ -76,16 +121,7 @@ def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe)
     probe.wait_for_publishers({f'/{p}/bhm/{t}': 1 for p in PATHS for t in ('soc', 'battery_state')})
     assert probe.wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 20.0)
     sent = samples()
-    for sample in sent:
-        msg = conv.battery_state_from_sample(sample, frame_id='pack')
-        msg.serial_number = 'SN-1'
-        msg.cell_voltage = [sample.voltage_v / 6.0] * 6 if math.isfinite(sample.voltage_v) else []
-        for pub in pubs:
-            pub.publish(msg)
-    assert probe.wait_for(lambda: all(len(probe.get(f'/{p}/bhm/soc')) >= N_GOOD
-                                      and len(probe.get(f'/{p}/bhm/battery_state')) >= N_GOOD
-                                      for p in PATHS), 60.0), \
-        {p: len(probe.get(f'/{p}/bhm/soc')) for p in PATHS}
+    send_paced(probe, pubs, sent, [k for k in range(len(sent)) if k not in BAD_AT])
     soc = {p: probe.get(f'/{p}/bhm/soc') for p in PATHS}
     state = {p: probe.get(f'/{p}/bhm/battery_state') for p in PATHS}
     assert [len(soc[p]) for p in PATHS] == [N_GOOD, N_GOOD]   # the three bad ones skipped
