@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 import rclpy
 from rclpy.duration import Duration
@@ -31,7 +31,8 @@ PARAMS = (
     Param('file', '', 'recording to replay: bag directory, .mcap, .db3 or .csv'),
     Param('topic', DEFAULT_TOPIC, 'BatteryState topic inside a bag'),
     Param('truth_topic', TRUTH_TOPIC, 'truth BatteryState topic inside a bag (optional)'),
-    Param('rate', 1.0, 'speed factor: 1.0 = real time, 0.0 = as fast as subscribers keep up',
+    Param('rate', 1.0, 'speed factor: 1.0 = real time, 0.0 = as fast as reliable subscribers '
+          'keep up (best-effort ones, the estimator, are not waited for)',
           0.0, 10000.0),
     Param('loop', False, 'start again at the end instead of exiting'),
     Param('publish_clock', False, 'publish the recording time on /clock'),
@@ -49,6 +50,14 @@ PARAMS = (
 REPLAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+
+# How long a publish may be refused by a reliable subscriber that acknowledges nothing, s.
+PUBLISH_RETRY_S = 60.0
+
+
+class ReplayStalled(RuntimeError):
+    """A reliable subscriber refused messages for longer than PUBLISH_RETRY_S."""
+
 
 # (recording time s, 'state' | 'truth', message or raw CDR bytes)
 Item = tuple[float, str, object]
@@ -147,17 +156,34 @@ class SensorReplay(Node):
                 if delay > 0:
                     time.sleep(delay)
             pub = self.state_pub if kind == 'state' else self.truth_pub
-            try:
-                pub.publish(msg)  # type: ignore[arg-type]
-                if self.clock_pub is not None:
-                    self.clock_pub.publish(Clock(clock=conv.s_to_time(t_rec)))
-            except Exception:  # rclpy's RCLError: "publisher's context is invalid"
-                if not rclpy.ok():   # SIGINT/SIGTERM shut the context down since the check
-                    return
-                raise
+            if not self.publish_waiting(pub, msg):
+                return
+            if self.clock_pub is not None and not self.publish_waiting(
+                    self.clock_pub, Clock(clock=conv.s_to_time(t_rec))):
+                return
             self.published += 1
-            if rate == 0 and self.published % 50 == 0:
-                self.state_pub.wait_for_all_acked(Duration(seconds=5))
+
+    def publish_waiting(self, pub: Any, msg: object) -> bool:
+        """Publish `msg`, again while a reliable subscriber's full history refuses it; False if
+        the node is shutting down.
+
+        A keep-all publisher waits for its reliable subscribers (a recorder) when their history
+        is full and gives up after the middleware's blocking time with an error: then it is
+        sent again once they have acknowledged, so a slow subscriber slows the replay down and
+        misses nothing. Best-effort subscribers (the estimator) are never waited for.
+        """
+        deadline = time.monotonic() + PUBLISH_RETRY_S
+        while True:
+            try:
+                pub.publish(msg)
+                return True
+            except Exception as err:  # rclpy's RCLError: a timeout, or the context shut down
+                if not rclpy.ok():   # SIGINT/SIGTERM shut the context down since the check
+                    return False
+                if time.monotonic() > deadline:
+                    raise ReplayStalled(f'{pub.topic_name}: a subscriber has acknowledged '
+                                         f'nothing for {PUBLISH_RETRY_S:g} s ({err})') from err
+                pub.wait_for_all_acked(Duration(seconds=0.5))
 
     def play(self) -> None:
         """Wait for subscribers, play (looping if asked), and flush."""
@@ -191,7 +217,7 @@ def main(args: list[str] | None = None) -> int:
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         node.play()
-    except (ConfigError, RecordingError) as err:
+    except (ConfigError, RecordingError, ReplayStalled) as err:
         logger.fatal(f'cannot replay: {err}')
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -68,6 +68,26 @@ def test_recorder_closes_a_valid_bag_on_a_signal_and_loses_nothing(
     assert replayed.voltage_v.tolist() == read_recording(sample_bag()).voltage_v.tolist()
 
 
+def test_a_replay_at_rate_0_is_recorded_whole(graph: Graph, tmp_path: Path) -> None:
+    """Rate 0 goes as fast as the recorder (reliable, keep-all) takes the messages: every one is
+    recorded, and the flight's 14 360 messages take seconds, not one heartbeat period (3 s)
+    per few dozen as when the replay waited for acknowledgements every 50 messages."""
+    bag = tmp_path / 'rec'
+    rec = graph.start('recorder', 'recorder', {'output': str(bag)})
+    graph.start('replay', 'sensor_replay', {'file': str(sample_bag()), 'rate': 0.0,
+                                            'wait_for_subscribers': 1, 'start_delay_s': 2.0})
+    assert graph.wait('replay', timeout_s=90) == 0, graph.log('replay')
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=15) == 0, graph.log('recorder')
+    original = read_recording(sample_bag())
+    counts = topic_counts(bag)
+    n = len(original)
+    assert counts['/b1/battery/state'] == n and counts['/b1/truth/battery_state'] == n, counts
+    recorded = read_recording(bag, topic='/b1/battery/state')
+    assert recorded.time_s.tolist() == original.time_s.tolist()
+    assert recorded.voltage_v.tolist() == original.voltage_v.tolist()
+
+
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_messages_stream_leaves_a_valid_bag_with_no_gap(
         graph: Graph, probe: Probe, tmp_path: Path, sig: signal.Signals) -> None:
