@@ -1,0 +1,61 @@
+"""`SensorReplay.publish_waiting`: a publish refused by a full reliable subscriber is sent again
+after waiting for acknowledgements, never dropped; a subscriber that acknowledges nothing for
+`PUBLISH_RETRY_S` stops the replay with a clear error; a shutdown ends it quietly."""
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from bhm_nodes.ros import sensor_replay
+from bhm_nodes.ros.sensor_replay import ReplayStalled, SensorReplay
+
+
+class RefusingPublisher:
+    """Raises as rclpy does on a middleware timeout for the first `refusals` publishes."""
+
+    topic_name = '/b1/battery/state'
+
+    def __init__(self, refusals: int) -> None:
+        self.refusals = refusals
+        self.sent: list[Any] = []
+        self.waits = 0
+
+    def publish(self, msg: Any) -> None:
+        if self.refusals > 0:
+            self.refusals -= 1
+            raise RuntimeError('Failed to publish: timeout')
+        self.sent.append(msg)
+
+    def wait_for_all_acked(self, timeout: Any) -> bool:
+        self.waits += 1
+        return False
+
+
+@pytest.fixture
+def running(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sensor_replay.rclpy, 'ok', lambda: True)
+
+
+def test_a_refused_message_is_sent_again_after_waiting(running: None) -> None:
+    pub = RefusingPublisher(refusals=3)
+    assert SensorReplay.publish_waiting(None, pub, 'm1')  # type: ignore[arg-type]
+    assert SensorReplay.publish_waiting(None, pub, 'm2')  # type: ignore[arg-type]
+    assert pub.sent == ['m1', 'm2'] and pub.waits == 3
+
+
+def test_a_subscriber_that_never_acknowledges_stops_the_replay(
+        running: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sensor_replay, 'PUBLISH_RETRY_S', 0.0)
+    pub = RefusingPublisher(refusals=10**6)
+    with pytest.raises(ReplayStalled, match=r'/b1/battery/state: a subscriber has acknowledged '
+                                            r'nothing for 0 s \(Failed to publish: timeout\)'):
+        SensorReplay.publish_waiting(None, pub, 'm')  # type: ignore[arg-type]
+    assert pub.sent == []
+
+
+def test_a_shutdown_while_refused_ends_quietly(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sensor_replay.rclpy, 'ok', lambda: False)
+    pub = RefusingPublisher(refusals=1)
+    assert not SensorReplay.publish_waiting(None, pub, 'm')  # type: ignore[arg-type]
+    assert pub.sent == [] and pub.waits == 0
