@@ -40,6 +40,9 @@ from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMP
                                   battery_from_param, check_executor, check_sample_path,
                                   declare, load_sample_loop, qos_numbers, run_node)
 
+# The diagnostics key counting each kind of skipped sample: skipped_non_finite, ...
+SKIP_KEYS = {kind: 'skipped_' + kind.replace(' ', '_').replace('-', '_') for kind in SKIP_KINDS}
+
 PARAMS = (
     Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
     Param('estimator', 'ekf', f'estimation method, one of {", ".join(ESTIMATOR_NAMES)}'),
@@ -260,8 +263,7 @@ class EstimatorNode(Node):
                   'samples_skipped': str(self.n_skipped), 'last_skip_reason': self.last_skip,
                   'samples_fast_path': str(n_fast),
                   'reinitializations': str(self.tracker.reinitializations),
-                  **{'skipped_' + kind.replace(' ', '_').replace('-', '_'): str(n)
-                     for kind, n in self.skips_by_kind.items()}}
+                  **{SKIP_KEYS[kind]: str(n) for kind, n in self.skips_by_kind.items()}}
         newly_skipped = self.n_skipped - self.skipped_at_diagnostics
         self.skipped_at_diagnostics = self.n_skipped
         if self.last is None:

@@ -59,6 +59,29 @@ class ReplayStalled(RuntimeError):
     """A reliable subscriber refused messages for longer than PUBLISH_RETRY_S."""
 
 
+def publish_waiting(pub: Any, msg: object) -> bool:
+    """Publish `msg`, again while a reliable subscriber's full history refuses it; False if the
+    node is shutting down.
+
+    A keep-all publisher waits for its reliable subscribers (a recorder) when their history is
+    full and gives up after the middleware's blocking time with an error: then it is sent again
+    once they have acknowledged, so a slow subscriber slows the replay down and misses nothing.
+    Best-effort subscribers (the estimator) are never waited for.
+    """
+    deadline = time.monotonic() + PUBLISH_RETRY_S
+    while True:
+        try:
+            pub.publish(msg)
+            return True
+        except Exception as err:  # rclpy's RCLError: a timeout, or the context shut down
+            if not rclpy.ok():   # SIGINT/SIGTERM shut the context down since the check
+                return False
+            if time.monotonic() > deadline:
+                raise ReplayStalled(f'{pub.topic_name}: a subscriber has acknowledged nothing '
+                                    f'for {PUBLISH_RETRY_S:g} s ({err})') from err
+            pub.wait_for_all_acked(Duration(seconds=0.5))
+
+
 # (recording time s, 'state' | 'truth', message or raw CDR bytes)
 Item = tuple[float, str, object]
 
@@ -156,34 +179,12 @@ class SensorReplay(Node):
                 if delay > 0:
                     time.sleep(delay)
             pub = self.state_pub if kind == 'state' else self.truth_pub
-            if not self.publish_waiting(pub, msg):
+            if not publish_waiting(pub, msg):
                 return
-            if self.clock_pub is not None and not self.publish_waiting(
+            if self.clock_pub is not None and not publish_waiting(
                     self.clock_pub, Clock(clock=conv.s_to_time(t_rec))):
                 return
             self.published += 1
-
-    def publish_waiting(self, pub: Any, msg: object) -> bool:
-        """Publish `msg`, again while a reliable subscriber's full history refuses it; False if
-        the node is shutting down.
-
-        A keep-all publisher waits for its reliable subscribers (a recorder) when their history
-        is full and gives up after the middleware's blocking time with an error: then it is
-        sent again once they have acknowledged, so a slow subscriber slows the replay down and
-        misses nothing. Best-effort subscribers (the estimator) are never waited for.
-        """
-        deadline = time.monotonic() + PUBLISH_RETRY_S
-        while True:
-            try:
-                pub.publish(msg)
-                return True
-            except Exception as err:  # rclpy's RCLError: a timeout, or the context shut down
-                if not rclpy.ok():   # SIGINT/SIGTERM shut the context down since the check
-                    return False
-                if time.monotonic() > deadline:
-                    raise ReplayStalled(f'{pub.topic_name}: a subscriber has acknowledged '
-                                         f'nothing for {PUBLISH_RETRY_S:g} s ({err})') from err
-                pub.wait_for_all_acked(Duration(seconds=0.5))
 
     def play(self) -> None:
         """Wait for subscribers, play (looping if asked), and flush."""

@@ -136,6 +136,16 @@ class Probe:
         """The DiagnosticStatus entries named `name` received on /diagnostics so far."""
         return [s for a in self.get('/diagnostics') for s in a.status if s.name == name]
 
+    def values(self, name: str) -> list[dict[str, str]]:
+        """The key-values of each status named `name` received so far, oldest first."""
+        return [{kv.key: kv.value for kv in s.values} for s in self.statuses(name)]
+
+    def estimator_counts(self, battery: str) -> str:
+        """'used N, skipped M' from battery `battery`'s last estimator diagnostics (for
+        failure messages)."""
+        last = (self.values(f'bhm/{battery}/estimator') or [{}])[-1]
+        return f"used {last.get('samples_used')}, skipped {last.get('samples_skipped')}"
+
     def wait_for(self, condition: Callable[[], bool], timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

@@ -93,6 +93,4 @@ def thread_niceness(pid: int) -> list[int]:
 
 
 def _debug_counts(probe: Probe) -> str:
-    diag = probe.statuses('bhm/b1/estimator')
-    used = {kv.key: kv.value for kv in diag[-1].values} if diag else {}
-    return f"estimator used {used.get('samples_used')} skipped {used.get('samples_skipped')}"
+    return f"estimator {probe.estimator_counts('b1')}"

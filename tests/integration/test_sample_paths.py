@@ -67,40 +67,37 @@ def battery_state(sample: Sample) -> BatteryState:
     return msg
 
 
-def send_paced(probe: Probe, pubs: list[Any], sent: list[Sample], good: list[int],
-               chunk: int = 25) -> None:
+def send_paced(probe: Probe, pubs: list[Any], sent: list[Sample], chunk: int = 25) -> None:
     """Publish `sent` to every estimator, a chunk at a time, each once the last is answered.
 
     The estimators subscribe best effort, so nothing is resent: the first sample can go before
     an estimator's reader has matched this writer (the writer matching the reader first), and
     a burst of hundreds can overflow a socket buffer on a slow machine. The first sample is
     sent again until it is answered (a resend after a slow answer is skipped as a duplicate
-    stamp, so it publishes nothing), then chunks of `chunk` wait for every good sample so far.
+    stamp, so it publishes nothing), then chunks of `chunk` wait for every good sample so far
+    (all but those at BAD_AT).
     """
     def answered(n: int) -> bool:
         return all(len(probe.get(f'/{p}/bhm/soc')) >= n
                    and len(probe.get(f'/{p}/bhm/battery_state')) >= n for p in PATHS)
 
-    def received(path: str) -> str:
-        last = next((dict((kv.key, kv.value) for kv in st.values)
-                     for st in reversed(probe.statuses(f'bhm/{path}/estimator'))), {})
-        return f"used {last.get('samples_used')}, skipped {last.get('samples_skipped')}"
-
-    assert good[0] == 0
+    assert 0 not in BAD_AT
     for _ in range(5):
         for pub in pubs:
             pub.publish(battery_state(sent[0]))
         if probe.wait_for(lambda: answered(1), 4.0):
             break
     for start in range(1, len(sent), chunk):
-        for sample in sent[start:start + chunk]:
+        end = min(start + chunk, len(sent))
+        for sample in sent[start:end]:
             msg = battery_state(sample)
             for pub in pubs:
                 pub.publish(msg)
-        n = sum(1 for k in good if k < start + chunk)
+        n = end - sum(1 for k in BAD_AT if k < end)
         assert probe.wait_for(lambda: answered(n), 30.0), \
-            (f'samples up to {start + chunk} sent, {n} good: ' + '; '.join(
-                f"{p} published {len(probe.get(f'/{p}/bhm/soc'))} estimates ({received(p)})"
+            (f'{end} samples sent, {n} good: ' + '; '.join(
+                f"{p} published {len(probe.get(f'/{p}/bhm/soc'))} estimates "
+                f'({probe.estimator_counts(p)})'
                 for p in PATHS))
 
 
@@ -121,7 +118,7 @@ def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe)
     probe.wait_for_publishers({f'/{p}/bhm/{t}': 1 for p in PATHS for t in ('soc', 'battery_state')})
     assert probe.wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 20.0)
     sent = samples()
-    send_paced(probe, pubs, sent, [k for k in range(len(sent)) if k not in BAD_AT])
+    send_paced(probe, pubs, sent)
     soc = {p: probe.get(f'/{p}/bhm/soc') for p in PATHS}
     state = {p: probe.get(f'/{p}/bhm/battery_state') for p in PATHS}
     assert [len(soc[p]) for p in PATHS] == [N_GOOD, N_GOOD]   # the three bad ones skipped
@@ -144,10 +141,8 @@ def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe)
     assert [m.header.stamp for m in soc['rcl']] == [conv.s_to_time(s.t_s) for s in good]
 
     def fast_samples(path: str) -> int:
-        values = [dict((kv.key, kv.value) for kv in st.values)
-                  for array in probe.get('/diagnostics') for st in array.status
-                  if st.name == f'bhm/{path}/estimator']
-        return max((int(v['samples_fast_path']) for v in values), default=-1)
+        return max((int(v['samples_fast_path']) for v in probe.values(f'bhm/{path}/estimator')),
+                   default=-1)
 
     # All but the first, the three bad ones and those changing the level: a few dozen at most.
     assert probe.wait_for(lambda: fast_samples('rcl') > N_GOOD - 60, 10.0), fast_samples('rcl')

@@ -1,4 +1,4 @@
-"""`SensorReplay.publish_waiting`: a publish refused by a full reliable subscriber is sent again
+"""`sensor_replay.publish_waiting`: a publish refused by a full reliable subscriber is sent again
 after waiting for acknowledgements, never dropped; a subscriber that acknowledges nothing for
 `PUBLISH_RETRY_S` stops the replay with a clear error; a shutdown ends it quietly."""
 from __future__ import annotations
@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 
 from bhm_nodes.ros import sensor_replay
-from bhm_nodes.ros.sensor_replay import ReplayStalled, SensorReplay
+from bhm_nodes.ros.sensor_replay import ReplayStalled, publish_waiting
 
 
 class RefusingPublisher:
@@ -39,8 +39,8 @@ def running(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_a_refused_message_is_sent_again_after_waiting(running: None) -> None:
     pub = RefusingPublisher(refusals=3)
-    assert SensorReplay.publish_waiting(None, pub, 'm1')  # type: ignore[arg-type]
-    assert SensorReplay.publish_waiting(None, pub, 'm2')  # type: ignore[arg-type]
+    assert publish_waiting(pub, 'm1')
+    assert publish_waiting(pub, 'm2')
     assert pub.sent == ['m1', 'm2'] and pub.waits == 3
 
 
@@ -50,12 +50,12 @@ def test_a_subscriber_that_never_acknowledges_stops_the_replay(
     pub = RefusingPublisher(refusals=10**6)
     with pytest.raises(ReplayStalled, match=r'/b1/battery/state: a subscriber has acknowledged '
                                             r'nothing for 0 s \(Failed to publish: timeout\)'):
-        SensorReplay.publish_waiting(None, pub, 'm')  # type: ignore[arg-type]
+        publish_waiting(pub, 'm')
     assert pub.sent == []
 
 
 def test_a_shutdown_while_refused_ends_quietly(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(sensor_replay.rclpy, 'ok', lambda: False)
     pub = RefusingPublisher(refusals=1)
-    assert not SensorReplay.publish_waiting(None, pub, 'm')  # type: ignore[arg-type]
+    assert not publish_waiting(pub, 'm')
     assert pub.sent == [] and pub.waits == 0
