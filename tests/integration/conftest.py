@@ -154,6 +154,23 @@ class Probe:
             time.sleep(0.05)
         return condition()
 
+    def publish_until(self, publish: Callable[[], None], answered: Callable[[], bool], *,
+                      tries: int = 40, wait_s: float = 0.5) -> None:
+        """Call `publish` until `answered()` holds, waiting `wait_s` after each call.
+
+        For a best-effort subscription, which resends nothing: the writer in this process can
+        match a node's reader before that reader (or the node's writer back to this probe) has
+        matched, so the first samples after `wait_for_publishers` can be lost to discovery (the
+        first was lost in about half the runs here, answers otherwise come within 50 ms). An
+        answer to the first sample proves both directions are matched; a resend of the same
+        stamp is skipped as a duplicate by the estimator, so it adds nothing.
+        """
+        for _ in range(tries):
+            publish()
+            if self.wait_for(answered, wait_s):
+                return
+        raise AssertionError(f'no answer to {tries} publishes in {tries * wait_s:.0f} s')
+
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()

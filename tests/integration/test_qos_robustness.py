@@ -42,20 +42,29 @@ def publish(pub, t0_s: float, n: int, *, dt_s: float = 0.05, wall_period_s: floa
     return t
 
 
-def wait_matched(probe: Probe, pub, timeout_s: float = 20.0) -> None:
+def wait_matched(probe: Probe, pub, t_s: float, timeout_s: float = 20.0) -> None:
+    """Wait until the estimator and the probe have matched both ways: the sample stamped `t_s`
+    is sent until its estimate comes back (discovery may lose the first samples or estimates,
+    never a later one)."""
     assert probe.wait_for(lambda: pub.get_subscription_count() >= 1, timeout_s), \
         'the estimator never subscribed'
+    probe.wait_for_publishers({'/b1/bhm/soc': 1})
+    probe.publish_until(lambda: publish(pub, t_s, 1, wall_period_s=0.0),
+                        lambda: estimate_at(probe, t_s) is not None)
+
+
+def estimate_at(probe: Probe, t_s: float) -> SocEstimate | None:
+    for m in reversed(probe.get('/b1/bhm/soc')):
+        if abs(conv.time_to_s(m.header.stamp) - t_s) < 1e-6:
+            return m
+    return None
 
 
 def wait_for_estimate_at(probe: Probe, t_s: float, timeout_s: float = 20.0) -> SocEstimate:
-    """The estimate stamped `t_s` (discovery may lose the first few, never the later ones)."""
-    def find() -> SocEstimate | None:
-        for m in reversed(probe.get('/b1/bhm/soc')):
-            if abs(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec - t_s) < 1e-6:
-                return m
-        return None
-    assert probe.wait_for(lambda: find() is not None, timeout_s), f'no estimate at {t_s} s'
-    found = find()
+    """The estimate stamped `t_s`, once it has come."""
+    assert probe.wait_for(lambda: estimate_at(probe, t_s) is not None, timeout_s), \
+        f'no estimate at {t_s} s'
+    found = estimate_at(probe, t_s)
     assert found is not None
     return found
 
@@ -76,14 +85,16 @@ def warning_levels(probe: Probe) -> set[bytes]:
 def test_estimator_takes_either_publisher_and_a_late_subscriber_gets_the_latest(
         graph: Graph, probe: Probe, reliability: ReliabilityPolicy, executor: str) -> None:
     probe.subscribe('/b1/bhm/soc', SocEstimate)
+    probe.subscribe('/diagnostics', DiagnosticArray)   # for estimator_counts on a failure
     graph.start('estimator', 'estimator', {'initial_soc': 0.6, 'executor': executor})
     pub = publisher(probe, reliability)
-    wait_matched(probe, pub)
-    probe.wait_for_publishers({'/b1/bhm/soc': 1})
+    wait_matched(probe, pub, 99.95)
     last_stamp = publish(pub, 100.0, 200)
     wait_for_estimate_at(probe, last_stamp)
-    # Discovery may lose the first few estimates to the probe; the estimator none of the input.
-    assert len(probe.get('/b1/bhm/soc')) >= 180, graph.log('estimator')
+    # Once matched, every sample is answered: the one that matched and the 200 after it.
+    stamps = [conv.time_to_s(m.header.stamp) for m in probe.get('/b1/bhm/soc')]
+    assert stamps == pytest.approx([99.95 + 0.05 * k for k in range(201)], abs=1e-6), \
+        (len(stamps), probe.estimator_counts('b1'), graph.log('estimator'))
     time.sleep(0.5)
 
     # A subscriber that joins now (e.g. a ground station) still gets the latest estimates.
@@ -108,9 +119,8 @@ def test_gap_and_drop_out_are_reported_and_the_filter_carries_on(graph: Graph,
     graph.start('estimator', 'estimator', {'initial_soc': 0.6, 'silence_timeout_s': 2.0,
                                            'diagnostics_period_s': 0.2})
     pub = publisher(probe, ReliabilityPolicy.RELIABLE)
-    wait_matched(probe, pub)
-    probe.wait_for_publishers({'/b1/bhm/soc': 1})
-    t = publish(pub, 0.0, 60)
+    wait_matched(probe, pub, 0.0)
+    t = publish(pub, 0.05, 60)
     before = wait_for_estimate_at(probe, t)
 
     # A 15 s gap in the stamps: reported on the estimate; the filter propagates over it

@@ -70,23 +70,21 @@ def battery_state(sample: Sample) -> BatteryState:
 def send_paced(probe: Probe, pubs: list[Any], sent: list[Sample], chunk: int = 25) -> None:
     """Publish `sent` to every estimator, a chunk at a time, each once the last is answered.
 
-    The estimators subscribe best effort, so nothing is resent: the first sample can go before
-    an estimator's reader has matched this writer (the writer matching the reader first), and
-    a burst of hundreds can overflow a socket buffer on a slow machine. The first sample is
-    sent again until it is answered (a resend after a slow answer is skipped as a duplicate
-    stamp, so it publishes nothing), then chunks of `chunk` wait for every good sample so far
-    (all but those at BAD_AT).
+    The estimators subscribe best effort, so nothing is resent: the first sample may be lost
+    to discovery (it is sent until answered, `Probe.publish_until`), and a burst of hundreds
+    can overflow a socket buffer on a slow machine. So chunks of `chunk` follow, each once
+    every good sample so far (all but those at BAD_AT) is answered.
     """
     def answered(n: int) -> bool:
         return all(len(probe.get(f'/{p}/bhm/soc')) >= n
                    and len(probe.get(f'/{p}/bhm/battery_state')) >= n for p in PATHS)
 
-    assert 0 not in BAD_AT
-    for _ in range(5):
+    def publish_first() -> None:
         for pub in pubs:
             pub.publish(battery_state(sent[0]))
-        if probe.wait_for(lambda: answered(1), 4.0):
-            break
+
+    assert 0 not in BAD_AT
+    probe.publish_until(publish_first, lambda: answered(1))
     for start in range(1, len(sent), chunk):
         end = min(start + chunk, len(sent))
         for sample in sent[start:end]:
