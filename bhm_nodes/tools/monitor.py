@@ -125,9 +125,11 @@ class MonitorNode(Node):
         self.clock = clock
         self.subscribed: dict[str, _Subscribed] = {}
 
-    def scan(self) -> None:
-        """Find batteries and aircraft summaries, (re)subscribe their topics."""
+    def scan(self) -> bool:
+        """Find batteries and aircraft summaries, (re)subscribe their topics; True if a
+        subscription was made."""
         topics = dict(self.get_topic_names_and_types())
+        made = False
         if self.discover:
             for topic, types in topics.items():
                 key = battery_from_topic(topic)
@@ -136,16 +138,17 @@ class MonitorNode(Node):
                     self.state.add_battery(key)
         for key in list(self.state.batteries):
             base = '' if key == '/' else key
-            self._ensure(f'{base}/bhm/soc', SocEstimate, self._on_soc(key))
-            self._ensure(f'{base}/bhm/eod', EodPrediction, self._on_eod(key))
-            self._ensure(f'{base}/bhm/battery_state', BatteryState, self._on_state(key))
+            made |= self._ensure(f'{base}/bhm/soc', SocEstimate, self._on_soc(key))
+            made |= self._ensure(f'{base}/bhm/eod', EodPrediction, self._on_eod(key))
+            made |= self._ensure(f'{base}/bhm/battery_state', BatteryState, self._on_state(key))
         for topic, types in topics.items():
             if topic.endswith('/' + AIRCRAFT_SUFFIX) and _type_name(EodPrediction) in types:
                 key = battery_key(topic[:-len(AIRCRAFT_SUFFIX)])
-                self._ensure(topic, EodPrediction, self._on_aircraft(key))
-        self._ensure(DIAGNOSTICS_TOPIC, DiagnosticArray, self._on_diagnostics())
+                made |= self._ensure(topic, EodPrediction, self._on_aircraft(key))
+        made |= self._ensure(DIAGNOSTICS_TOPIC, DiagnosticArray, self._on_diagnostics())
+        return made
 
-    def _ensure(self, topic: str, msg_type: Any, callback: Callable[[Any], None]) -> None:
+    def _ensure(self, topic: str, msg_type: Any, callback: Callable[[Any], None]) -> bool:
         type_name = _type_name(msg_type)
         publishers = [PublisherQos(
             reliable=i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
@@ -153,13 +156,14 @@ class MonitorNode(Node):
             for i in self.get_publishers_info_by_topic(topic) if i.topic_type == type_name]
         current = self.subscribed.get(topic)
         if not publishers or (current is not None and accepts(current.policies, publishers)):
-            return
+            return False
         if current is not None:
             self.destroy_subscription(current.subscription)
         policies = subscription_qos(publishers)
         subscription = self.create_subscription(msg_type, topic, callback,
                                                 qos_profile(policies))
         self.subscribed[topic] = _Subscribed(subscription, policies)
+        return True
 
     def ready(self) -> bool:
         """True when every battery has an estimate, and a prediction if it has a prognoser."""
@@ -300,16 +304,19 @@ def run(args: argparse.Namespace, out: TextIO) -> int:
     executor.add_node(node)
     screen = Screen(out, in_place=out.isatty() and not args.plain and not args.once)
     start = time.monotonic()
-    next_scan = next_show = start
+    next_scan = next_show = last_change = start
     try:
         while rclpy.ok():
             now = time.monotonic()
             if now >= next_scan:
-                node.scan()
+                if node.scan():
+                    last_change = now
                 next_scan = now + args.rescan_s
             if args.once:
-                # Settle a moment so that batteries discovered together are shown together.
-                ready = node.ready() and now - start >= min(1.0, args.wait_s)
+                # Settle: a scan that found nothing new since the last subscription, so that
+                # topics discovered a moment apart (a battery's eod after its soc, a second
+                # battery) are shown together.
+                ready = node.ready() and now - last_change >= min(args.rescan_s, args.wait_s)
                 if ready or now - start >= args.wait_s:
                     _drain(executor, state)
                     now = time.monotonic()

@@ -108,8 +108,15 @@ class Probe:
             except Exception:  # the context is shutting down
                 return
 
-    def subscribe(self, topic: str, msg_type: Any, *, reliable: bool = True) -> None:
-        qos = QoSProfile(depth=5000, durability=DurabilityPolicy.VOLATILE,
+    def subscribe(self, topic: str, msg_type: Any, *, reliable: bool = True,
+                  latched: bool = False) -> None:
+        """Keep every message on `topic`. `latched` (transient local) for the nodes' outputs
+        (OUTPUT_QOS): what a writer published before it matched this reader still comes, from
+        the writer's history. Not for volatile writers (/diagnostics, the replay's topics),
+        which a transient-local reader cannot match."""
+        qos = QoSProfile(depth=5000,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                         else DurabilityPolicy.VOLATILE,
                          reliability=ReliabilityPolicy.RELIABLE if reliable
                          else ReliabilityPolicy.BEST_EFFORT)
         self.messages[topic] = []
@@ -159,11 +166,11 @@ class Probe:
         """Call `publish` until `answered()` holds, waiting `wait_s` after each call.
 
         For a best-effort subscription, which resends nothing: the writer in this process can
-        match a node's reader before that reader (or the node's writer back to this probe) has
-        matched, so the first samples after `wait_for_publishers` can be lost to discovery (the
-        first was lost in about half the runs here, answers otherwise come within 50 ms). An
-        answer to the first sample proves both directions are matched; a resend of the same
-        stamp is skipped as a duplicate by the estimator, so it adds nothing.
+        match a node's reader before that reader has matched it, so the first samples after
+        `wait_for_publishers` can be lost to discovery (the first was lost in about half the
+        runs here; answers otherwise come within 50 ms). A resend of the same stamp is skipped
+        as a duplicate by the estimator, so it adds nothing. The answer's topic should be
+        subscribed `latched`: the node's writer may match this probe after the answer went.
         """
         for _ in range(tries):
             publish()

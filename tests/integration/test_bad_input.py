@@ -48,12 +48,14 @@ def test_estimator_skips_bad_samples_and_keeps_running(graph: Graph, probe: Prob
     }
     data = [bad.get(k, row) for k, row in enumerate(rows)]
     csv = write_flight_csv(tmp_path / 'bad.csv', data)
-    probe.subscribe('/b1/bhm/soc', SocEstimate)
+    probe.subscribe('/b1/bhm/soc', SocEstimate, latched=True)
     probe.subscribe('/diagnostics', DiagnosticArray)
     graph.start('estimator', 'estimator', {'initial_soc': 0.9, 'diagnostics_period_s': 0.3})
     probe.wait_for_publishers({'/b1/bhm/soc': 1})
+    # The replay's writer matching the estimator's reader does not mean the reader has matched
+    # it (a best-effort sample before that is lost): the start delay covers the other side.
     graph.start('replay', 'sensor_replay', {'file': str(csv), 'rate': 10.0,
-                                            'wait_for_subscribers': 1, 'start_delay_s': 1.0})
+                                            'wait_for_subscribers': 1, 'start_delay_s': 3.0})
     assert graph.wait('replay', timeout_s=60) == 0, graph.log('replay')
     good = len(rows) - len(bad)
     probe.wait_for(lambda: len(probe.get('/b1/bhm/soc')) >= good, timeout_s=10)

@@ -28,9 +28,10 @@ def stamp(msg: object) -> float:
 
 def test_replay_estimator_prognoser_on_the_sample_bag(graph: Graph, probe: Probe) -> None:
     for topic, kind in (('/b1/bhm/soc', SocEstimate), ('/b1/bhm/eod', EodPrediction),
-                        ('/b1/bhm/battery_state', BatteryState), ('/diagnostics', DiagnosticArray),
-                        ('/b1/truth/battery_state', BatteryState)):
-        probe.subscribe(topic, kind)
+                        ('/b1/bhm/battery_state', BatteryState)):
+        probe.subscribe(topic, kind, latched=True)
+    probe.subscribe('/diagnostics', DiagnosticArray)
+    probe.subscribe('/b1/truth/battery_state', BatteryState)
     graph.start('estimator', 'estimator', {'estimator': 'ekf'})
     graph.start('prognoser', 'prognoser', {'period_s': 20.0})
     probe.wait_for_publishers({'/b1/bhm/soc': 1, '/b1/bhm/eod': 1})
@@ -69,10 +70,13 @@ def test_replay_estimator_prognoser_on_the_sample_bag(graph: Graph, probe: Probe
     assert states[-1].capacity == np.float32(battery.capacity_ah)
     assert states[-1].current < 0   # still the ROS convention: discharging
 
+    # Three methods every 20 s of stamps; the prognoser (at niceness 10) may still be at the
+    # last set.
+    expected = int(duration // 20.0) * 3
+    probe.wait_for(lambda: len(probe.get('/b1/bhm/eod')) >= expected - 2, timeout_s=30)
     eods = probe.get('/b1/bhm/eod')
     methods = {m.method for m in eods}
     assert methods == {'unscented', 'voltage_sim_mean_power', 'soc_slope_ema'}
-    expected = int(duration // 20.0) * 3
     assert expected - 2 <= len(eods) <= expected + 2
     final = [m for m in eods if m.method == 'voltage_sim_mean_power'][-1]
     assert final.horizon_reached and final.n_simulations == 3

@@ -135,6 +135,35 @@ def soc_msg(value: float, frame_id: str) -> SocEstimate:
     return msg
 
 
+def test_once_waits_for_topics_discovered_a_scan_apart(probe: Probe,
+                                                      ros_env: dict[str, str]) -> None:
+    """`--once` prints when a scan has found nothing new: a battery's eod publisher found one
+    scan after its soc publisher is still in the one block it prints."""
+    proc = subprocess.Popen([str(BIN / 'bhm-monitor'), '--once', '--plain', '--battery', 'b7',
+                             '--wait-s', '30'], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        name = f'bhm_monitor_{proc.pid}'
+        assert probe.wait_for(lambda: name in probe.node.get_node_names(), 30.0)
+        time.sleep(1.2)   # past the first scan and the settling second
+        soc = probe.node.create_publisher(SocEstimate, '/b7/bhm/soc', LATCHED)
+        soc.publish(soc_msg(0.62, 'b7'))
+        assert probe.wait_for(lambda: soc.get_subscription_count() >= 1, 30.0)
+        eod = probe.node.create_publisher(EodPrediction, '/b7/bhm/eod', LATCHED)
+        prediction = EodPrediction(method='unscented', rul_mean_s=300.0, rul_lower_s=250.0,
+                                   rul_upper_s=350.0, horizon_reached=True)
+        prediction.header.frame_id = 'b7'
+        eod.publish(prediction)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out + err
+    cells = row(out, 'b7')
+    assert cells[3] == '62.0 ± 1.0 %' and ' s [' in cells[6], out
+
+
 def test_bad_messages_never_stop_the_monitor(probe: Probe, ros_env: dict[str, str]) -> None:
     node = probe.node
     nan = math.nan
@@ -226,7 +255,7 @@ def test_on_a_terminal_the_monitor_refreshes_in_place(probe: Probe,
     publisher.publish(soc_msg(0.55, 'b6'))
     master, slave = pty.openpty()
     proc = subprocess.Popen([str(BIN / 'bhm-monitor'), '--battery', 'b6', '--period-s', '0.2',
-                             '--silence-s', '1.5', '--duration-s', '6'], env=ros_env,
+                             '--silence-s', '1.5', '--duration-s', '12'], env=ros_env,
                             stdin=subprocess.DEVNULL, stdout=slave, stderr=subprocess.PIPE)
     os.close(slave)
     chunks: list[bytes] = []
@@ -244,7 +273,10 @@ def test_on_a_terminal_the_monitor_refreshes_in_place(probe: Probe,
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     try:
-        time.sleep(2.5)
+        # Shown before the next estimate: the monitor must have subscribed first (else it gets
+        # both from the history at once, between two refreshes).
+        assert probe.wait_for(lambda: '55.0 ± 1.0 %' in b''.join(chunks).decode(
+            errors='replace'), 8.0), b''.join(chunks)
         publisher.publish(soc_msg(0.45, 'b6'))   # then nothing: SILENT after 1.5 s
         code = proc.wait(timeout=60)
         reader.join(timeout=10)
@@ -258,7 +290,7 @@ def test_on_a_terminal_the_monitor_refreshes_in_place(probe: Probe,
     proc.stderr.close()
     assert code == 0 and 'Traceback' not in stderr, stderr
     text = b''.join(chunks).decode()
-    assert text.count('\x1b[H') >= 15, text            # about 30 refreshes in 6 s
+    assert text.count('\x1b[H') >= 30, text            # about 60 refreshes in 12 s
     assert text.startswith('\x1b[?25l\x1b[2J') and text.rstrip().endswith('\x1b[?25h')
     screen = [line for line in emulate_terminal(text) if line.strip()]
     assert sum(line.startswith('bhm-monitor ') for line in screen) == 1, screen

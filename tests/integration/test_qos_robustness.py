@@ -84,7 +84,7 @@ def warning_levels(probe: Probe) -> set[bytes]:
     (ReliabilityPolicy.BEST_EFFORT, 'events')])
 def test_estimator_takes_either_publisher_and_a_late_subscriber_gets_the_latest(
         graph: Graph, probe: Probe, reliability: ReliabilityPolicy, executor: str) -> None:
-    probe.subscribe('/b1/bhm/soc', SocEstimate)
+    probe.subscribe('/b1/bhm/soc', SocEstimate, latched=True)
     probe.subscribe('/diagnostics', DiagnosticArray)   # for estimator_counts on a failure
     graph.start('estimator', 'estimator', {'initial_soc': 0.6, 'executor': executor})
     pub = publisher(probe, reliability)
@@ -105,16 +105,18 @@ def test_estimator_takes_either_publisher_and_a_late_subscriber_gets_the_latest(
     with probe.lock:
         probe.node.create_subscription(SocEstimate, '/b1/bhm/soc', late.append, qos)
     assert probe.wait_for(lambda: len(late) > 0, 20.0), 'the late joiner got nothing'
+    # The history comes oldest first, one message per spin of the probe.
+    assert probe.wait_for(
+        lambda: abs(conv.time_to_s(late[-1].header.stamp) - last_stamp) < 1e-6, 20.0), \
+        f'the late joiner got {len(late)}, the newest stamped {late[-1].header.stamp}'
     time.sleep(0.5)
-    newest = late[-1].header.stamp
-    assert newest.sec + 1e-9 * newest.nanosec == pytest.approx(last_stamp, abs=1e-6)
     assert 1 <= len(late) <= 50     # the publisher keeps the last 50
     assert graph.procs['estimator'].poll() is None
 
 
 def test_gap_and_drop_out_are_reported_and_the_filter_carries_on(graph: Graph,
                                                                  probe: Probe) -> None:
-    probe.subscribe('/b1/bhm/soc', SocEstimate)
+    probe.subscribe('/b1/bhm/soc', SocEstimate, latched=True)
     probe.subscribe('/diagnostics', DiagnosticArray)
     graph.start('estimator', 'estimator', {'initial_soc': 0.6, 'silence_timeout_s': 2.0,
                                            'diagnostics_period_s': 0.2})
@@ -131,14 +133,18 @@ def test_gap_and_drop_out_are_reported_and_the_filter_carries_on(graph: Graph,
     q_as = 6.0 * 3600.0
     assert after_gap.soc == pytest.approx(before.soc - 15.0 * CURRENT_A / q_as, abs=0.01)
 
-    # A drop-out: nothing for 3 s of wall time -> ERROR in the diagnostics, then recovery.
-    time.sleep(3.0)
-    silent = estimator_statuses(probe)[-1]
-    assert silent.level == DiagnosticStatus.ERROR and 'no battery/state' in silent.message
+    # A drop-out: nothing for longer than silence_timeout_s of wall time -> ERROR in the
+    # diagnostics, then recovery.
+    def silent() -> bool:
+        last = (estimator_statuses(probe) or [None])[-1]
+        return (last is not None and last.level == DiagnosticStatus.ERROR
+                and 'no battery/state' in last.message)
+
+    time.sleep(2.0)
+    assert probe.wait_for(silent, 10.0), estimator_statuses(probe)[-1]
     last = wait_for_estimate_at(probe, publish(pub, t + 15.05, 40))
-    time.sleep(0.6)
-    recovered = estimator_statuses(probe)[-1]
-    assert 'no battery/state' not in recovered.message, recovered.message
+    assert probe.wait_for(lambda: 'no battery/state' not in estimator_statuses(probe)[-1].message,
+                          10.0), estimator_statuses(probe)[-1]
     assert last.status == SocEstimate.STATUS_OK and 0.0 < last.soc < 1.0
     assert math.isfinite(last.soc_std) and graph.procs['estimator'].poll() is None
 

@@ -51,16 +51,19 @@ class Lines:
         return ''.join(self.lines)
 
 
+RATE = 20.0   # the replay's speed-up: 300 s of the flight in 15 s, then 418 s after the kill
+
+
 def test_sigkilled_estimator_is_restarted_and_reinitializes_from_the_voltage(
         ros_env: dict[str, str], probe: Probe, tmp_path: Path) -> None:
-    probe.subscribe('/b1/bhm/soc', SocEstimate)
+    probe.subscribe('/b1/bhm/soc', SocEstimate, latched=True)
     probe.subscribe('/b1/truth/battery_state', BatteryState)
     desc = tmp_path / 'graph.yaml'
     desc.write_text(yaml.safe_dump({'nodes': [
         {'name': 'estimator', 'executable': 'estimator', 'namespace': '/b1',
          'parameters': [{'estimator': 'ekf'}], 'on_exit': 'restart', 'max_restarts': 2},
         {'name': 'replay', 'executable': 'sensor_replay', 'namespace': '/b1',
-         'parameters': [{'file': str(sample_bag()), 'rate': 30.0, 'wait_for_subscribers': 1,
+         'parameters': [{'file': str(sample_bag()), 'rate': RATE, 'wait_for_subscribers': 1,
                          'start_delay_s': 1.0}], 'on_exit': 'shutdown'}]}))
     launch = subprocess.Popen([str(BIN / 'bhm-launch'), str(desc)], env=ros_env, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -92,7 +95,8 @@ def test_sigkilled_estimator_is_restarted_and_reinitializes_from_the_voltage(
              if stamp(m) > t_kill + 1e-6 and stamp(m) in truth]
     assert len(after) > 1000, out.text()[-3000:]
     t_restart = after[0][0]
-    assert t_restart - t_kill < 150.0      # back within 5 s of wall time at 30x
+    # Back within 8 s of wall time: a new Python process, its imports and discovery.
+    assert t_restart - t_kill < 8.0 * RATE, (t_restart - t_kill) / RATE
     settled = np.array([(s, q) for t, s, q in after if t > t_restart + 60.0])
     rmse = math.sqrt(np.mean((settled[:, 0] - settled[:, 1]) ** 2))
     # From the voltage alone, with no memory of the killed process: the polarization is found

@@ -102,8 +102,8 @@ def send_paced(probe: Probe, pubs: list[Any], sent: list[Sample], chunk: int = 2
 def test_rcl_and_rclpy_sample_paths_publish_the_same(graph: Graph, probe: Probe) -> None:
     probe.subscribe('/diagnostics', DiagnosticArray)
     for path in PATHS:
-        probe.subscribe(f'/{path}/bhm/soc', SocEstimate)
-        probe.subscribe(f'/{path}/bhm/battery_state', BatteryState)
+        probe.subscribe(f'/{path}/bhm/soc', SocEstimate, latched=True)
+        probe.subscribe(f'/{path}/bhm/battery_state', BatteryState, latched=True)
         # The SOC of this slice falls from 0.985 to 0.953: ok, low, critical on the way.
         graph.start(f'estimator_{path}', 'estimator',
                     {'sample_path': path, 'estimator': 'ekf', 'soc_warn': 0.975,
@@ -169,7 +169,7 @@ def test_the_prognosers_sample_paths_predict_the_same(graph: Graph, probe: Probe
     from bhm_msgs.msg import EodPrediction
 
     for path in PATHS:
-        probe.subscribe(f'/{path}/bhm/eod', EodPrediction)
+        probe.subscribe(f'/{path}/bhm/eod', EodPrediction, latched=True)
         graph.start(f'prognoser_{path}', 'prognoser', {'sample_path': path, 'period_s': 5.0},
                     namespace=f'/{path}')
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
