@@ -219,6 +219,9 @@ class Prognoser:
         self._next_due: float | None = None
         self._plan_start: float | None = config.plan_start_s
         self._augmented = ResistanceAugmentedModel(battery.model)
+        # Due times passed with no estimate in their period (a gap in the estimates, or
+        # estimates lost by a starved subscriber): one prediction is made for the latest.
+        self.periods_skipped = 0
 
     def model_for(self, estimate: SocEstimate) -> BatteryModel:
         """The model whose state `estimate` carries: the battery's, or, for a joint SOC and
@@ -254,8 +257,9 @@ class Prognoser:
             return []
         if estimate.t_s < self._next_due:
             return []
-        self._next_due += self.config.period_s * max(
-            1, math.floor((estimate.t_s - self._next_due) / self.config.period_s) + 1)
+        due = max(1, math.floor((estimate.t_s - self._next_due) / self.config.period_s) + 1)
+        self._next_due += self.config.period_s * due
+        self.periods_skipped += due - 1
         return [self.predict(estimate, method) for method in self.config.methods]
 
     def predict(self, estimate: SocEstimate, method: str) -> EodPrediction | EodDistribution:

@@ -98,6 +98,7 @@ class PrognoserNode(Node):
         self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
         self.error_throttle = Throttle(5.0)
         self.n_predictions = 0
+        self.skipped_reported = 0   # prognoser.periods_skipped at the last diagnostics
         self.last_error = ''
         self.last: EodPrediction | EodDistribution | None = None
         self.last_wall = math.nan
@@ -156,8 +157,15 @@ class PrognoserNode(Node):
     def publish_diagnostics(self) -> None:
         """One status for this battery: RUL level and whether predictions flow."""
         status, message = STATUS_OK, 'ok'
+        skipped = self.prognoser.periods_skipped
         values = {'predictions': str(self.n_predictions), 'last_error': self.last_error,
-                  'nice': str(self.nice)}
+                  'nice': str(self.nice), 'periods_skipped': str(skipped)}
+        if skipped > self.skipped_reported:
+            # A WARN the RUL levels below replace: those matter more to the pilot.
+            status, message = STATUS_WARN, (
+                f'{skipped - self.skipped_reported} prediction periods skipped since the last '
+                'report: no estimate reached this node in them (a gap, or a starved node)')
+        self.skipped_reported = skipped
         if self.last is None:
             status, message = STATUS_WARN, 'no prediction yet'
         else:

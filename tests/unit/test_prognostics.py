@@ -89,6 +89,18 @@ def test_prognoser_predicts_every_period_of_stamp_time(battery: Battery) -> None
     assert {m for _, m in stamps} == {'unscented', 'voltage_sim_mean_power', 'soc_slope_ema'}
 
 
+def test_a_gap_in_the_estimates_is_one_prediction_and_counted_as_skipped_periods(
+        battery: Battery) -> None:
+    prog = Prognoser(battery, PrognoserConfig(period_s=10.0, methods=('soc_slope_ema',)))
+    estimates = _estimates(battery, 120, 1.0, 12.0)   # stamps 1000..1119 s
+    times = [p.t_s for e in estimates[:16] for p in prog.update(e)]
+    assert times == [1010.0] and prog.periods_skipped == 0
+    # Nothing from 1015 s to 1052 s: the periods due at 1020, 1030 and 1040 s have no estimate.
+    times += [p.t_s for e in estimates[52:] for p in prog.update(e)]
+    assert times == [1010.0, 1052.0, 1060.0, 1070.0, 1080.0, 1090.0, 1100.0, 1110.0]
+    assert prog.periods_skipped == 3
+
+
 def test_slope_method_is_exact_for_a_linear_discharge(battery: Battery) -> None:
     prog = Prognoser(battery, PrognoserConfig(methods=('soc_slope_ema',), period_s=60.0))
     preds = [p for est in _estimates(battery, 1200, 0.5, 12.0) for p in prog.update(est)]
