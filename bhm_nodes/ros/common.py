@@ -121,6 +121,18 @@ def battery_from_param(path: str) -> Battery:
     return load_battery(path if path else packaged_battery_file())
 
 
+class SinceLastReport:
+    """How much a running count has grown since the last call (for a diagnostics report that
+    warns about what happened since the one before)."""
+
+    def __init__(self) -> None:
+        self._reported = 0
+
+    def __call__(self, count: int) -> int:
+        grown, self._reported = count - self._reported, count
+        return grown
+
+
 class Throttle:
     """Lets a message through at most once per `period_s` of wall time; counts the rest."""
 

@@ -36,9 +36,10 @@ from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_
                                     Skipped, SocEstimate, SocTracker, TrackerConfig)
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMPLE_PATH_PARAM,
-                                  SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param, Throttle,
-                                  battery_from_param, check_executor, check_sample_path,
-                                  declare, load_sample_loop, qos_numbers, run_node)
+                                  SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param,
+                                  SinceLastReport, Throttle, battery_from_param, check_executor,
+                                  check_sample_path, declare, load_sample_loop, qos_numbers,
+                                  run_node)
 
 # The diagnostics key counting each kind of skipped sample: skipped_non_finite, ...
 SKIP_KEYS = {kind: 'skipped_' + kind.replace(' ', '_').replace('-', '_') for kind in SKIP_KINDS}
@@ -92,7 +93,7 @@ class EstimatorNode(Node):
         self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
         self.skip_throttles = {kind: Throttle(5.0) for kind in SKIP_KINDS}
         self.skips_by_kind = dict.fromkeys(SKIP_KINDS, 0)
-        self.skipped_at_diagnostics = 0   # n_skipped when diagnostics were last published
+        self.skipped_since_report = SinceLastReport()
         self.error_throttle = Throttle(5.0)
         self.status_throttle = Throttle(5.0)
         self.n_used = 0
@@ -264,8 +265,7 @@ class EstimatorNode(Node):
                   'samples_fast_path': str(n_fast),
                   'reinitializations': str(self.tracker.reinitializations),
                   **{SKIP_KEYS[kind]: str(n) for kind, n in self.skips_by_kind.items()}}
-        newly_skipped = self.n_skipped - self.skipped_at_diagnostics
-        self.skipped_at_diagnostics = self.n_skipped
+        newly_skipped = self.skipped_since_report(self.n_skipped)
         if self.last is None:
             status, message = STATUS_WARN, 'no valid sample yet'
         else:

@@ -33,8 +33,8 @@ from bhm_nodes.core.prognostics import METHOD_NAMES, EodPrediction, Prognoser, P
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN, SocEstimate
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, NICE_PARAM, OUTPUT_QOS,
-                                  SAMPLE_PATH_PARAM, WARNING_PARAMS, Param, Throttle,
-                                  battery_from_param, check_sample_path, declare,
+                                  SAMPLE_PATH_PARAM, WARNING_PARAMS, Param, SinceLastReport,
+                                  Throttle, battery_from_param, check_sample_path, declare,
                                   load_sample_loop, qos_numbers, raise_niceness, run_node,
                                   warnings_from_params)
 
@@ -98,7 +98,7 @@ class PrognoserNode(Node):
         self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
         self.error_throttle = Throttle(5.0)
         self.n_predictions = 0
-        self.skipped_reported = 0   # prognoser.periods_skipped at the last diagnostics
+        self.skipped_since_report = SinceLastReport()
         self.last_error = ''
         self.last: EodPrediction | EodDistribution | None = None
         self.last_wall = math.nan
@@ -160,12 +160,12 @@ class PrognoserNode(Node):
         skipped = self.prognoser.periods_skipped
         values = {'predictions': str(self.n_predictions), 'last_error': self.last_error,
                   'nice': str(self.nice), 'periods_skipped': str(skipped)}
-        if skipped > self.skipped_reported:
+        newly_skipped = self.skipped_since_report(skipped)
+        if newly_skipped:
             # A WARN the RUL levels below replace: those matter more to the pilot.
             status, message = STATUS_WARN, (
-                f'{skipped - self.skipped_reported} prediction periods skipped since the last '
-                'report: no estimate reached this node in them (a gap, or a starved node)')
-        self.skipped_reported = skipped
+                f'{newly_skipped} prediction periods skipped since the last report: no '
+                'estimate reached this node in them (a gap, or a starved node)')
         if self.last is None:
             status, message = STATUS_WARN, 'no prediction yet'
         else:

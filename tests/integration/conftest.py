@@ -147,10 +147,14 @@ class Probe:
         """The key-values of each status named `name` received so far, oldest first."""
         return [{kv.key: kv.value for kv in s.values} for s in self.statuses(name)]
 
+    def last_values(self, name: str) -> dict[str, str]:
+        """The key-values of the latest status named `name` ({} before the first)."""
+        return (self.values(name) or [{}])[-1]
+
     def estimator_counts(self, battery: str) -> str:
         """'used N, skipped M' from battery `battery`'s last estimator diagnostics (for
         failure messages)."""
-        last = (self.values(f'bhm/{battery}/estimator') or [{}])[-1]
+        last = self.last_values(f'bhm/{battery}/estimator')
         return f"used {last.get('samples_used')}, skipped {last.get('samples_skipped')}"
 
     def wait_for(self, condition: Callable[[], bool], timeout_s: float) -> bool:

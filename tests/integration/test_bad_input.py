@@ -66,21 +66,16 @@ def test_estimator_skips_bad_samples_and_keeps_running(graph: Graph, probe: Prob
     for kind in SKIP_KINDS:   # each kind of problem is told, however close together they come
         assert f'skipped sample ({kind})' in log, log
     # ... and the diagnostics count them by kind and warn while they come.
-    probe.wait_for(lambda: counts(probe).get('samples_skipped') == '5', timeout_s=5)
-    assert {k: v for k, v in counts(probe).items() if k.startswith('skipped_')} == {
+    name = 'bhm/b1/estimator'
+    probe.wait_for(lambda: probe.last_values(name).get('samples_skipped') == '5', timeout_s=5)
+    assert {k: v for k, v in probe.last_values(name).items() if k.startswith('skipped_')} == {
         'skipped_non_finite': '2', 'skipped_implausible_voltage': '1',
         'skipped_duplicate_stamp': '1', 'skipped_stamp_going_backwards': '1'}
     assert any(s.level == DiagnosticStatus.WARN and 'samples skipped since the last report' in
-               s.message for s in probe.statuses('bhm/b1/estimator'))
+               s.message for s in probe.statuses(name))
     # The state is sane after the bad samples: the SOC keeps following the discharge.
     assert all(math.isfinite(m.soc) and 0.0 <= m.soc <= 1.0 for m in socs)
     assert abs(socs[-1].soc - (0.9 - 300 * 0.1 * 15.0 / (6.0 * 3600.0))) < 0.01
-
-
-def counts(probe: Probe) -> dict[str, str]:
-    """The values of the estimator's latest diagnostics."""
-    statuses = probe.statuses('bhm/b1/estimator')
-    return {v.key: v.value for v in statuses[-1].values} if statuses else {}
 
 
 def run_node(executable: str, env: dict[str, str], *params: str,

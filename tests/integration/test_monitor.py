@@ -139,11 +139,9 @@ def test_once_waits_for_topics_discovered_a_scan_apart(probe: Probe,
                                                       ros_env: dict[str, str]) -> None:
     """`--once` prints when a scan has found nothing new: a battery's eod publisher found one
     scan after its soc publisher is still in the one block it prints."""
-    proc = subprocess.Popen([str(BIN / 'bhm-monitor'), '--once', '--plain', '--battery', 'b7',
-                             '--wait-s', '30'], env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    monitor = Monitor(ros_env, '--once', '--battery', 'b7', '--wait-s', '30')
     try:
-        name = f'bhm_monitor_{proc.pid}'
+        name = f'bhm_monitor_{monitor.proc.pid}'
         assert probe.wait_for(lambda: name in probe.node.get_node_names(), 30.0)
         time.sleep(1.2)   # past the first scan and the settling second
         soc = probe.node.create_publisher(SocEstimate, '/b7/bhm/soc', LATCHED)
@@ -154,14 +152,12 @@ def test_once_waits_for_topics_discovered_a_scan_apart(probe: Probe,
                                    rul_upper_s=350.0, horizon_reached=True)
         prediction.header.frame_id = 'b7'
         eod.publish(prediction)
-        out, err = proc.communicate(timeout=60)
+        monitor.proc.wait(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0, out + err
-    cells = row(out, 'b7')
-    assert cells[3] == '62.0 ± 1.0 %' and ' s [' in cells[6], out
+        code, stderr = monitor.stop()
+    assert code == 0, monitor.text + stderr
+    cells = row(monitor.text, 'b7')
+    assert cells[3] == '62.0 ± 1.0 %' and ' s [' in cells[6], monitor.text
 
 
 def test_bad_messages_never_stop_the_monitor(probe: Probe, ros_env: dict[str, str]) -> None:

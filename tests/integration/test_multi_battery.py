@@ -10,6 +10,7 @@ from rosbags.highlevel import AnyReader
 
 from bhm_nodes.io import read_recording, typestore
 from bhm_nodes.paths import sample_bag, share_file
+from bhm_nodes.ros import conversions as conv
 
 from .conftest import BIN, Graph, Probe
 
@@ -33,7 +34,7 @@ def test_two_batteries_and_the_aircraft_summary(ros_env: dict[str, str], tmp_pat
         for c, _, raw in reader.messages(connections=eod_conns):
             m = reader.deserialize(raw, c.msgtype)
             if m.method == 'unscented':
-                t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                t = conv.time_to_s(m.header.stamp)
                 eods[c.topic.split('/')[1]].append(
                     (t + m.rul_mean_s, t + m.rul_lower_s, t + m.rul_upper_s))
         diag_conns = [c for c in reader.connections if c.topic == '/diagnostics']
@@ -51,7 +52,7 @@ def test_two_batteries_and_the_aircraft_summary(ros_env: dict[str, str], tmp_pat
     # battery's, its bounds bounds of some battery, counted from its stamp (0 once past).
     for m in summary:
         assert m.method == 'aircraft_min(unscented)'
-        t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        t = conv.time_to_s(m.header.stamp)
         mine = eods[m.header.frame_id]
         everyone = eods['b1'] + eods['b2']
         assert min(abs(m.rul_mean_s - max(e[0] - t, 0.0)) for e in mine) < 1e-3, m

@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import math
-import os
-from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
@@ -26,12 +24,9 @@ class Published:
 
 
 @pytest.fixture
-def prognoser(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
+def prognoser(private_ros: None) -> Iterator[Any]:
     from bhm_nodes.ros.prognoser_node import PrognoserNode
 
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(100 + os.getpid() % 50))
-    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init(args=['test', '--ros-args', '-p', 'period_s:=10.0', '-p',
                      'methods:=[soc_slope_ema]', '-p', 'sample_path:=rclpy', '-p', 'nice:=0'])
     try:
@@ -45,11 +40,13 @@ def prognoser(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
         rclpy.try_shutdown()
 
 
+MODEL = load_battery(packaged_battery_file()).model
+
+
 def estimate(t_s: float, soc: float) -> SocEstimate:
-    model = load_battery(packaged_battery_file()).model
-    x = model.initial_state(soc)
+    x = MODEL.initial_state(soc)
     return SocEstimate(t_s=t_s, soc=soc, soc_std=0.01, state=x, covariance=np.diag([1e-4, 1e-4]),
-                       voltage_v=float(model.voltage(x, 12.0)), current_a=12.0,
+                       voltage_v=float(MODEL.voltage(x, 12.0)), current_a=12.0,
                        voltage_pred_v=math.nan, innovation_v=0.0, innovation_std_v=0.0)
 
 

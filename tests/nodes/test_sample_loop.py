@@ -6,11 +6,9 @@ loop counts it, publishes nothing for it and goes on with the next.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
@@ -31,10 +29,7 @@ _sample_loop = pytest.importorskip('bhm_nodes.ros._sample_loop',
 
 
 @pytest.fixture
-def node(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Node]:
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(100 + os.getpid() % 50))
-    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+def node(private_ros: None) -> Iterator[Node]:
     context = Context()
     rclpy.init(context=context)
     n = Node('loop_test', namespace='/t1', context=context)
@@ -226,14 +221,11 @@ def test_entities_come_and_go_while_samples_flow(node: Node) -> None:
 
 
 def test_without_the_extension_the_nodes_take_the_rclpy_path(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        private_ros: None, monkeypatch: pytest.MonkeyPatch) -> None:
     import bhm_nodes.ros as ros_package
     from bhm_nodes.ros.estimator_node import EstimatorNode
     from bhm_nodes.ros.prognoser_node import PrognoserNode
 
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.setitem(sys.modules, 'bhm_nodes.ros._sample_loop', None)   # import fails
     monkeypatch.delattr(ros_package, '_sample_loop', raising=False)
     rclpy.init(args=['test', '--ros-args', '-p', 'initial_soc:=0.5'])
