@@ -51,12 +51,13 @@ REPLAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 
-# How long a publish may be refused by a reliable subscriber that acknowledges nothing, s.
+# How long a reliable subscriber may acknowledge nothing (a publish refused, or the last
+# messages at the end left unacknowledged) before the replay gives up, s.
 PUBLISH_RETRY_S = 60.0
 
 
 class ReplayStalled(RuntimeError):
-    """A reliable subscriber refused messages for longer than PUBLISH_RETRY_S."""
+    """A reliable subscriber acknowledged nothing for longer than PUBLISH_RETRY_S."""
 
 
 def publish_waiting(pub: Any, msg: object) -> bool:
@@ -80,6 +81,25 @@ def publish_waiting(pub: Any, msg: object) -> bool:
                 raise ReplayStalled(f'{pub.topic_name}: a subscriber has acknowledged nothing '
                                     f'for {PUBLISH_RETRY_S:g} s ({err})') from err
             pub.wait_for_all_acked(Duration(seconds=0.5))
+
+
+def flush(pub: Any) -> bool:
+    """Wait until every reliable subscriber has acknowledged all that `pub` published; False if
+    the node is shutting down.
+
+    A message lost on the way (a full socket or shared-memory queue on a loaded machine) is sent
+    again only after the writer's next heartbeat, every 3 s with Fast DDS: a rate-0 replay's
+    last messages are often acknowledged 2-3 s after they were published, sometimes later than
+    5 s. Exiting before then would take them away from the subscriber.
+    """
+    deadline = time.monotonic() + PUBLISH_RETRY_S
+    while not pub.wait_for_all_acked(Duration(seconds=0.5)):
+        if not rclpy.ok():
+            return False
+        if time.monotonic() > deadline:
+            raise ReplayStalled(f'{pub.topic_name}: a subscriber has not acknowledged the last '
+                                f'messages for {PUBLISH_RETRY_S:g} s')
+    return True
 
 
 # (recording time s, 'state' | 'truth', message or raw CDR bytes)
@@ -196,8 +216,8 @@ class SensorReplay(Node):
                 break
         if not rclpy.ok():   # stopped by a signal: nothing left to flush to
             return
-        for pub in (self.state_pub, self.truth_pub):
-            pub.wait_for_all_acked(Duration(seconds=5))
+        if not all(flush(pub) for pub in (self.state_pub, self.truth_pub)):
+            return
         self.get_logger().info(f'end of {self.path}: {self.published} messages published')
 
 

@@ -1,6 +1,7 @@
 """`sensor_replay.publish_waiting`: a publish refused by a full reliable subscriber is sent again
 after waiting for acknowledgements, never dropped; a subscriber that acknowledges nothing for
-`PUBLISH_RETRY_S` stops the replay with a clear error; a shutdown ends it quietly."""
+`PUBLISH_RETRY_S` stops the replay with a clear error; a shutdown ends it quietly. `flush`, at
+the end: waits however many heartbeats the last messages take, within the same limit."""
 from __future__ import annotations
 
 from typing import Any
@@ -8,7 +9,7 @@ from typing import Any
 import pytest
 
 from bhm_nodes.ros import sensor_replay
-from bhm_nodes.ros.sensor_replay import ReplayStalled, publish_waiting
+from bhm_nodes.ros.sensor_replay import ReplayStalled, flush, publish_waiting
 
 
 class RefusingPublisher:
@@ -16,8 +17,9 @@ class RefusingPublisher:
 
     topic_name = '/b1/battery/state'
 
-    def __init__(self, refusals: int) -> None:
+    def __init__(self, refusals: int, unacked_waits: int = 10**6) -> None:
         self.refusals = refusals
+        self.unacked_waits = unacked_waits   # waits that time out before all is acknowledged
         self.sent: list[Any] = []
         self.waits = 0
 
@@ -29,7 +31,7 @@ class RefusingPublisher:
 
     def wait_for_all_acked(self, timeout: Any) -> bool:
         self.waits += 1
-        return False
+        return self.waits > self.unacked_waits
 
 
 @pytest.fixture
@@ -59,3 +61,22 @@ def test_a_shutdown_while_refused_ends_quietly(monkeypatch: pytest.MonkeyPatch) 
     pub = RefusingPublisher(refusals=1)
     assert not publish_waiting(pub, 'm')
     assert pub.sent == [] and pub.waits == 0
+
+
+def test_the_end_waits_until_the_last_messages_are_acknowledged(running: None) -> None:
+    pub = RefusingPublisher(refusals=0, unacked_waits=12)   # 6 s of 0.5 s waits: 2 heartbeats
+    assert flush(pub)
+    assert pub.waits == 13
+
+
+def test_the_end_gives_up_on_a_subscriber_that_never_acknowledges(
+        running: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sensor_replay, 'PUBLISH_RETRY_S', 0.0)
+    with pytest.raises(ReplayStalled, match=r'/b1/battery/state: a subscriber has not '
+                                            r'acknowledged the last messages for 0 s'):
+        flush(RefusingPublisher(refusals=0))
+
+
+def test_a_shutdown_while_flushing_ends_quietly(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sensor_replay.rclpy, 'ok', lambda: False)
+    assert not flush(RefusingPublisher(refusals=0))
