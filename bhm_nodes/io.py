@@ -4,7 +4,8 @@ A `Recording` holds time (s), voltage (V) and current (A, **discharge positive**
 with optional temperature and true SOC. `read_recording(path)` accepts the SPEC section 9
 formats: a CSV with a header row holding at least `time_s, voltage_v, current_a`, or a bag (a
 directory, a `.mcap` or a `.db3` file) with `sensor_msgs/BatteryState` on a topic. Bag I/O uses
-`rosbags`; the bhm_msgs types are registered from the `.msg` files of `msg_schemas/`.
+`rosbags`; the bhm_msgs types are registered from the `.msg` files of `msg_schemas/`. It also
+reads PX4 ULog and ArduPilot DataFlash flight logs, through `bhm_nodes.recordings`.
 """
 from __future__ import annotations
 
@@ -89,18 +90,29 @@ def _is_bag(path: Path) -> bool:
 
 
 def read_recording(path: str | Path, *, topic: str = DEFAULT_TOPIC,
-                   current_sign: str = 'discharge-positive') -> Recording:
-    """Read a CSV or a bag into a `Recording` (see the module docstring for the formats).
+                   current_sign: str = 'discharge-positive', instance: int = 0) -> Recording:
+    """Read a CSV, a bag or a flight log into a `Recording` (see the module docstring).
 
     `current_sign` applies to CSV files only; bags carry `BatteryState`, whose current is
-    negative when discharging by definition.
+    negative when discharging by definition, and flight logs log it positive. `instance` picks
+    the battery of a PX4 ULog or ArduPilot DataFlash log (`bhm_nodes.recordings`), recognised
+    from the file's first bytes; a CSV or a bag holds one battery, instance 0.
     """
+    from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
+
     file = Path(path)
     if not file.exists():
         msg = f'recording {str(file)!r} does not exist'
         raise RecordingError(msg)
     if current_sign not in CURRENT_SIGNS:
         msg = f'current_sign must be one of {CURRENT_SIGNS}, got {current_sign!r}'
+        raise RecordingError(msg)
+    kind = detect_log_format(file)
+    if kind is not None:
+        return read_flight_log(file, instance=instance, kind=kind)
+    if instance != 0:
+        msg = (f'{file}: battery instance {instance} asked for, but a CSV or a bag holds one '
+               'battery (instance 0); the instance selects a battery in a flight log')
         raise RecordingError(msg)
     if _is_bag(file):
         return read_bag(file, topic=topic)

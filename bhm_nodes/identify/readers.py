@@ -1,11 +1,12 @@
 """Reading HPPC and OCV test files: the SPEC section 9 formats and Arbin/BTC cycler exports.
 
 `read_test_file` accepts what `bhm_nodes.io.read_recording` reads (a CSV with `time_s,
-voltage_v, current_a`, or a rosbag2 with `BatteryState`) and the Arbin time-series export used
+voltage_v, current_a`, a rosbag2 with `BatteryState`, a PX4 ULog or an ArduPilot DataFlash log,
+see `bhm_nodes.recordings`) and the Arbin time-series export used
 by the Oxford Brookes Battery Testing Consortium (`*_Wb_1.CSV`: `Test_Time(s)`, `Current(A)`
 negative when discharging, `Voltage(V)`, cumulative `Charge_Capacity(Ah)` and
 `Discharge_Capacity(Ah)`, `Step_Index`, `Aux_Temperature_1(C)`). The format is detected from the
-header. Every reader returns a `Recording` with the core's sign: current positive when
+header (flight logs: from their first bytes). Every reader returns a `Recording` with the core's sign: current positive when
 discharging.
 
 Two properties of Arbin exports are handled here, because they matter for pulse analysis:
@@ -30,10 +31,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.io import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
+from bhm_nodes.recordings.flight_logs import LOG_FORMATS, detect_log_format, read_flight_log
 
 FloatArray = NDArray[np.float64]
 
-FORMATS = ('auto', 'csv', 'bag', 'arbin')
+FORMATS = ('auto', 'csv', 'bag', 'arbin', *LOG_FORMATS)
 ARBIN_REQUIRED = ('Test_Time(s)', 'Current(A)', 'Voltage(V)')
 ARBIN_OPTIONAL = ('Step_Index', 'Charge_Capacity(Ah)', 'Discharge_Capacity(Ah)',
                   'Aux_Temperature_1(C)')
@@ -53,10 +55,17 @@ class CurrentLag:
 
 
 def detect_format(path: str | Path) -> str:
-    """Return `'bag'`, `'arbin'` or `'csv'` for a file, from its suffix and header row."""
+    """Return `'bag'`, `'arbin'`, `'csv'`, `'ulog'` or `'dataflash'` for a file.
+
+    Flight logs are recognised from their first bytes, bags from their suffix, the CSV kinds
+    from the header row.
+    """
     file = Path(path)
     if file.is_dir() or file.suffix in ('.mcap', '.db3'):
         return 'bag'
+    log = detect_log_format(file)
+    if log is not None:
+        return log
     try:
         with file.open(newline='', encoding='utf-8-sig') as handle:
             header = [h.strip() for h in next(csv.reader(handle), [])]
@@ -69,21 +78,26 @@ def detect_format(path: str | Path) -> str:
 
 
 def read_test_file(path: str | Path, *, file_format: str = 'auto',
-                   current_sign: str | None = None, topic: str = DEFAULT_TOPIC) -> Recording:
+                   current_sign: str | None = None, topic: str = DEFAULT_TOPIC,
+                   instance: int = 0) -> Recording:
     """Read a test record in any supported format; current positive when discharging.
 
     Parameters
     ----------
     path
-        A SPEC CSV, a rosbag2 (directory, `.mcap` or `.db3`) or an Arbin CSV export.
+        A SPEC CSV, a rosbag2 (directory, `.mcap` or `.db3`), an Arbin CSV export, a PX4 ULog
+        or an ArduPilot DataFlash log.
     file_format
         One of `FORMATS`; `'auto'` detects it from the suffix and the header.
     current_sign
         Sign convention of the file's current. `None` takes the format's own: discharge-positive
         for SPEC CSVs (SPEC section 9), discharge-negative for Arbin exports. Ignored for bags
-        (`BatteryState` is discharge-negative by definition).
+        (`BatteryState` is discharge-negative by definition) and flight logs (discharge
+        positive).
     topic
         `BatteryState` topic of a bag.
+    instance
+        Battery instance in a flight log (0 = the first); a CSV or a bag has only instance 0.
     """
     if file_format not in FORMATS:
         msg = f'file format must be one of {FORMATS}, got {file_format!r}'
@@ -96,9 +110,15 @@ def read_test_file(path: str | Path, *, file_format: str = 'auto',
         msg = f'test file {str(file)!r} does not exist'
         raise RecordingError(msg)
     kind = detect_format(file) if file_format == 'auto' else file_format
+    if kind in LOG_FORMATS:
+        return read_flight_log(file, instance=instance, kind=kind)
     if kind == 'arbin':
+        if instance != 0:
+            msg = f'{file}: an Arbin export holds one cell (instance 0), not instance {instance}'
+            raise RecordingError(msg)
         return read_arbin(file, current_sign=current_sign or 'discharge-negative')
-    return read_recording(file, topic=topic, current_sign=current_sign or 'discharge-positive')
+    return read_recording(file, topic=topic, current_sign=current_sign or 'discharge-positive',
+                          instance=instance)
 
 
 def _column(rows: list[list[str]], index: int, name: str, path: Path,
