@@ -1,13 +1,12 @@
 """Reading HPPC and OCV test files: the SPEC section 9 formats and Arbin/BTC cycler exports.
 
-`read_test_file` accepts what `bhm_nodes.io.read_recording` reads (a CSV with `time_s,
-voltage_v, current_a`, a rosbag2 with `BatteryState`, a PX4 ULog or an ArduPilot DataFlash log,
-see `bhm_nodes.recordings`) and the Arbin time-series export used
-by the Oxford Brookes Battery Testing Consortium (`*_Wb_1.CSV`: `Test_Time(s)`, `Current(A)`
-negative when discharging, `Voltage(V)`, cumulative `Charge_Capacity(Ah)` and
-`Discharge_Capacity(Ah)`, `Step_Index`, `Aux_Temperature_1(C)`). The format is detected from the
-header (flight logs: from their first bytes). Every reader returns a `Recording` with the core's sign: current positive when
-discharging.
+`read_test_file` accepts what `bhm_nodes.io.read_recording` reads (a CSV with `time_s, voltage_v,
+current_a`, a rosbag2 with `BatteryState`, a PX4 ULog or an ArduPilot DataFlash log, see
+`bhm_nodes.recordings`) and the Arbin time-series export used by the Oxford Brookes Battery Testing
+Consortium (`*_Wb_1.CSV`: `Test_Time(s)`, `Current(A)` negative when discharging, `Voltage(V)`,
+cumulative `Charge_Capacity(Ah)` and `Discharge_Capacity(Ah)`, `Step_Index`,
+`Aux_Temperature_1(C)`). The format is detected from the header (flight logs: from their first
+bytes). Every reader returns a `Recording` with the core's sign: current positive when discharging.
 
 Two properties of Arbin exports are handled here, because they matter for pulse analysis:
 

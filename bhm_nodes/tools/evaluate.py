@@ -2,7 +2,11 @@
 
     bhm-evaluate FLIGHT_FILE --battery battery.yaml --output DIR [--estimator {cc,ekf,ukf}]
                  [--initial-soc S] [--v-eod V] [--current-sign ...] [--topic T]
-                 [--compare cc,ekf,ukf] [--period-s P] [--methods m1,m2] [--alpha A]
+                 [--instance N] [--compare cc,ekf,ukf] [--period-s P] [--methods m1,m2]
+                 [--alpha A]
+
+FLIGHT_FILE is a bag, a CSV, a PX4 ULog (.ulg) or an ArduPilot DataFlash log (.bin); --instance
+picks the battery of a flight log.
 
 Writes DIR/estimates.csv, DIR/predictions.csv, DIR/metrics.json (with the prognostic metrics of
 every method under "prognostics", against the alpha cone) and plots (soc.png, soc_error.png,
@@ -169,11 +173,25 @@ def _pct(value: float | None, signed: bool = False) -> str:
     return f'{100 * value:+.2f}' if signed else f'{100 * value:.2f}'
 
 
+def _instance(text: str) -> int:
+    """An argparse type: a battery instance, an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        msg = f'must be an integer >= 0, got {text!r}'
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console script `bhm-evaluate`; 2 on bad input, with one line on stderr."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('flight', type=Path, help='recording: bag (dir, .mcap, .db3) or CSV')
+    parser.add_argument('flight', type=Path,
+                        help='recording: bag (dir, .mcap, .db3), CSV, PX4 ULog (.ulg) or '
+                             'ArduPilot DataFlash log (.bin), recognised from its first bytes')
     parser.add_argument('--battery', type=Path, default=None,
                         help='battery file (default: the packaged paper-000 preset)')
     parser.add_argument('--output', type=Path, required=True, help='output directory')
@@ -187,6 +205,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='flight plan YAML (SPEC 9); default: forecast from the recent load')
     parser.add_argument('--current-sign', default='discharge-positive', choices=CURRENT_SIGNS)
     parser.add_argument('--topic', default=DEFAULT_TOPIC, help='BatteryState topic in a bag')
+    parser.add_argument('--instance', type=_instance, default=0,
+                        help='battery instance in a flight log: the battery_status instance of '
+                             'a ULog, the BAT Inst of a DataFlash log (BAT/BAT2 before '
+                             'ArduPilot 4.0) (default: %(default)s, the first battery)')
     parser.add_argument('--period-s', type=float, default=10.0, help='prediction period (s)')
     parser.add_argument('--methods', default='unscented,voltage_sim_mean_power,soc_slope_ema',
                         help=f'comma-separated prognostic methods from {", ".join(METHOD_NAMES)};'
@@ -198,7 +220,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         battery = load_battery(args.battery or packaged_battery_file())
-        recording = read_recording(args.flight, topic=args.topic, current_sign=args.current_sign)
+        recording = read_recording(args.flight, topic=args.topic, current_sign=args.current_sign,
+                                   instance=args.instance)
+        for warning in recording.warnings:
+            print(f'bhm-evaluate: warning: {warning}', file=sys.stderr)
         plan = load_flight_plan(args.flight_plan) if args.flight_plan else None
         base = EvaluationConfig(
             tracker=TrackerConfig(estimator=args.estimator, initial_soc=args.initial_soc),

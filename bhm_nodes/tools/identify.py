@@ -2,14 +2,16 @@
 
     bhm-identify HPPC_FILE --model {thevenin,rc2} --capacity-ah Q --output battery.yaml
         [--ocv-file FILE] [--series N] [--parallel M] [--current-sign SIGN] [--plot PNG]
-        [--v-eod V] [--v-max V] [--format FMT] [--ocv-model {table,polynomial}] ...
+        [--v-eod V] [--v-max V] [--format FMT] [--ocv-model {table,polynomial}]
+        [--instance N] ...
 
-HPPC_FILE is a SPEC CSV (`time_s, voltage_v, current_a`), a rosbag2 with `BatteryState`, or an
-Arbin export (BTC `*_Wb_1.CSV`), detected from the header. The test is of one cell (or whatever
-unit was tested); `--series`/`--parallel` say how many make the battery, and the file's
-parameters stay per cell with the pack scaling in `pack`. `--v-eod`/`--v-max` are per cell.
-The written file is loaded back with the product's loader and the model re-simulated over the
-whole test; the fit report goes to stdout. Bad input exits with status 2 and one line on stderr.
+HPPC_FILE is a SPEC CSV (`time_s, voltage_v, current_a`), a rosbag2 with `BatteryState`, an Arbin
+export (BTC `*_Wb_1.CSV`), detected from the header, or a PX4 ULog / ArduPilot DataFlash log,
+detected from its first bytes (`--instance` picks the battery). The test is of one cell (or
+whatever unit was tested); `--series`/`--parallel` say how many make the battery, and the file's
+parameters stay per cell with the pack scaling in `pack`. `--v-eod`/`--v-max` are per cell. The
+written file is loaded back with the product's loader and the model re-simulated over the whole
+test; the fit report goes to stdout. Bad input exits with status 2 and one line on stderr.
 """
 from __future__ import annotations
 
@@ -62,6 +64,14 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        msg = f'must be >= 0, got {value}'
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
 def _positive_float(text: str) -> float:
     value = float(text)
     if not value > 0:
@@ -73,7 +83,9 @@ def _positive_float(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface (SPEC section 9, extended)."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n\n')[0])
-    parser.add_argument('hppc_file', type=Path, help='HPPC test: CSV, bag or Arbin export')
+    parser.add_argument('hppc_file', type=Path,
+                        help='HPPC test: CSV, bag, Arbin export, PX4 ULog or ArduPilot '
+                        'DataFlash log')
     parser.add_argument('--model', choices=MODELS, required=True)
     parser.add_argument('--capacity-ah', type=_positive_float, required=True,
                         help='nominal capacity of the tested cell, Ah (the measured one is used '
@@ -93,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--ocv-format', choices=FORMATS, default='auto',
                         help='format of the OCV file')
     parser.add_argument('--topic', default=DEFAULT_TOPIC, help='BatteryState topic of a bag')
+    parser.add_argument('--instance', type=_non_negative_int, default=0,
+                        help='battery instance in a flight log (both files): the '
+                        'battery_status instance of a ULog, the BAT Inst of a DataFlash log '
+                        '(default: %(default)s, the first battery)')
     parser.add_argument('--plot', type=Path, default=None, help='PNG to write')
     parser.add_argument('--v-eod', type=_positive_float, default=None,
                         help='cut-off voltage per cell (default: where the runs from full '
@@ -131,11 +147,13 @@ def run(args: argparse.Namespace) -> int:
         smoothing=args.smoothing, cut_off_steps=args.cut_off_steps,
         segment=SegmentConfig(max_pulse_s=args.max_pulse_s, ocv_rest_s=args.ocv_rest_s))
     record = read_test_file(args.hppc_file, file_format=args.file_format,
-                            current_sign=args.current_sign, topic=args.topic)
+                            current_sign=args.current_sign, topic=args.topic,
+                            instance=args.instance)
     shape = None
     if args.ocv_file is not None:
         ocv_record = read_test_file(args.ocv_file, file_format=args.ocv_format,
-                                    current_sign=args.current_sign, topic=args.topic)
+                                    current_sign=args.current_sign, topic=args.topic,
+                                    instance=args.instance)
         shape = slow_branch(ocv_record.time_s, ocv_record.voltage_v, ocv_record.current_a,
                             args.capacity_ah)
     ident = identify_hppc(record, config, ocv_shape=shape)

@@ -469,5 +469,193 @@ def test_instance_option_checks(tmp_path: Path) -> None:
         read_test_file(ulog, file_format='dataflash')
     with pytest.raises(RecordingError, match=r'no battery_status instance 4'):
         read_ulog(ulog, instance=4)
-    with pytest.raises(RecordingError, match=r'no BAT messages .* the log has FMT, MODE, ATT'):
+    with pytest.raises(RecordingError, match=r'no BAT messages .* the log has FMT, MODE$'):
         read_dataflash(write_bin(tmp_path / 'a.bin', {}))
+
+
+# --- The tools on flight logs ------------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def discharge(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A flight from SOC 0.45 past the cut-off (the packaged battery), as ULog, .bin and CSV.
+
+    The CSV holds the float32 values the logs hold, so the three must evaluate alike.
+    """
+    from bhm_nodes.core.battery import load_battery
+    from bhm_nodes.paths import packaged_battery_file
+    from bhm_nodes.sim.truth import TruthCell, simulate_power
+
+    battery = load_battery(packaged_battery_file())
+    rng = np.random.default_rng(21)
+    cell = TruthCell(ocv=battery.model.ocv, capacity_ah=0.97 * battery.capacity_ah,
+                     series=battery.series, initial_soc=0.45)
+    truth = simulate_power(cell, np.repeat(rng.uniform(380.0, 520.0, 60), 50), 0.1)
+    end = int(np.flatnonzero(truth['voltage_v'] <= battery.v_eod_v)[0]) + 20
+    t = truth['t_s'][:end]
+    v = f32(truth['voltage_v'][:end] + rng.normal(0, 0.02, end))
+    i = f32(truth['current_a'][:end] + rng.normal(0, 0.2, end))
+    folder = tmp_path_factory.mktemp('discharge')
+    files = {'ulg': write_ulog(folder / 'flight.ulg',
+                               {0: px4_battery(t, v, i, boot_s=BOOT_S)}),
+             'bin': write_bin(folder / 'flight.bin',
+                              {0: {'t_s': t + BOOT_S, 'voltage_v': v, 'current_a': i}}),
+             'csv': folder / 'flight.csv'}
+    files['csv'].write_text('time_s,voltage_v,current_a\n' + ''.join(
+        f'{a + BOOT_S:.6f},{float(b)!r},{float(c)!r}\n' for a, b, c in zip(t, v, i)),
+        encoding='utf-8')
+    return files
+
+
+def test_bhm_evaluate_on_ulog_and_dataflash(discharge: dict[str, Path], tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    from bhm_nodes.tools.evaluate import main
+
+    metrics = {}
+    for kind, path in discharge.items():
+        out = tmp_path / kind
+        code = main([str(path), '--output', str(out), '--quiet', '--period-s', '15.0',
+                     '--estimator', 'ekf', '--methods', 'soc_slope_ema'])
+        captured = capsys.readouterr()
+        assert code == 0, captured.err
+        assert 'ekf: SOC RMSE - %' in captured.out and 'Traceback' not in captured.err
+        metrics[kind] = json.loads((out / 'metrics.json').read_text())
+        assert (out / 'estimates.csv').read_text().count('\n') > 1000
+    m = metrics['ulg']
+    assert m['voltage_rmse_v'] < 0.1 and m['eod_true_s'] > 100.0
+    assert m['soc_rmse'] is None      # a log carries no true SOC
+    for kind in ('bin', 'csv'):
+        assert metrics[kind]['voltage_rmse_v'] == pytest.approx(m['voltage_rmse_v'], rel=1e-6)
+        assert metrics[kind]['eod_true_s'] == pytest.approx(m['eod_true_s'], abs=1e-3)
+        assert metrics[kind]['soc_final'] == pytest.approx(m['soc_final'], abs=1e-6)
+
+
+def test_bhm_evaluate_bad_logs_exit_2_with_one_line(discharge: dict[str, Path], tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from bhm_nodes.tools.evaluate import main
+
+    head = tmp_path / 'head.bin'
+    head.write_bytes(discharge['bin'].read_bytes()[:2])
+    unknown, _ = two_battery_ulog(tmp_path / 'unknown.ulg', current_a=np.full(300, -1.0))
+    cases = [([str(discharge['ulg']), '--instance', '1'], 'no battery_status instance 1; the '
+              'log has instance 0 (battery id 1)'),
+             ([str(discharge['bin']), '--instance', '2'], 'no battery instance 2 in the BAT '
+              'messages; the log has Inst 0'),
+             ([str(head)], 'no BAT messages'),
+             ([str(unknown)], 'the current is unknown in all 300 samples'),
+             ([str(discharge['csv']), '--instance', '1'], 'a CSV or a bag holds one battery')]
+    for argv, text in cases:
+        assert main(argv + ['--output', str(tmp_path / 'out'), '--quiet']) == 2
+        err = capsys.readouterr().err
+        assert err.startswith('bhm-evaluate: ') and text in err and err.count('\n') == 1, err
+    with pytest.raises(SystemExit) as stop:
+        main([str(discharge['ulg']), '--instance', '-1', '--output', str(tmp_path)])
+    assert stop.value.code == 2
+    assert "--instance: must be an integer >= 0, got '-1'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(['--help'])
+    help_text = ' '.join(capsys.readouterr().out.split())
+    assert '--instance INSTANCE battery instance in a flight log' in help_text
+    assert '(default: 0, the first battery)' in help_text
+
+
+def test_bhm_evaluate_says_the_warnings(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from bhm_nodes.tools.evaluate import main
+
+    current = flight()['current_a'].copy()
+    current[:4] = -1.0
+    path, _ = two_battery_ulog(tmp_path / 'f.ulg', current_a=current)
+    assert main([str(path), '--output', str(tmp_path / 'out'), '--quiet',
+                 '--methods', 'soc_slope_ema']) == 0
+    err = capsys.readouterr().err
+    assert ('bhm-evaluate: warning: battery_status instance 0 (battery id 1): skipped 4 of 300 '
+            'samples with an unknown current (PX4 writes -1 A') in err
+
+
+def test_bhm_identify_on_a_dataflash_log(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from bhm_nodes.core.battery import load_battery
+    from bhm_nodes.tools.identify import main
+    from tests.unit.test_identify_inputs import CAPACITY_AH, small_hppc
+
+    rec = small_hppc()
+    path = write_bin(tmp_path / 'hppc.bin', {
+        0: {'t_s': rec.time_s + BOOT_S, 'voltage_v': rec.voltage_v + 20.0,
+            'current_a': np.zeros_like(rec.current_a)},
+        1: {'t_s': rec.time_s + BOOT_S, 'voltage_v': rec.voltage_v,
+            'current_a': rec.current_a}})
+    out_file = tmp_path / 'cell.yaml'
+    argv = [str(path), '--model', 'thevenin', '--capacity-ah', str(CAPACITY_AH), '--output',
+            str(out_file), '--instance', '1']
+    assert main(argv) == 0, capsys.readouterr().err
+    out = capsys.readouterr().out
+    assert 'HPPC identification: ' in out and '(BAT Inst 1)' in out
+    battery = load_battery(out_file)
+    assert battery.model.name == 'thevenin' and 3.0 < battery.v_max_v < 4.5
+    assert main(argv[:-1] + ['3']) == 2
+    err = capsys.readouterr().err
+    assert err == (f'bhm-identify: error: {path}: no battery instance 3 in the BAT messages; the '
+                   'log has Inst 0, 1\n')
+    with pytest.raises(SystemExit):
+        main(['--help'])
+    assert '(default: 0, the first battery)' in ' '.join(capsys.readouterr().out.split())
+
+
+# --- The real Tarot T18 flights (ArduPilot BAT), packed back into DataFlash -------------------
+
+TAROT = 'drone_tarot_t18_ardupilot_flights'
+TAROT_COLUMNS = ('timeus', 'volt', 'voltr', 'curr', 'currtot', 'enrgtot', 'temp', 'res')
+
+
+def tarot_csv(name: str) -> Path | None:
+    root = Path(__file__).resolve().parents[2]
+    bases = [Path(os.environ['BHM_SHARED_DATA'])] if os.environ.get('BHM_SHARED_DATA') else []
+    bases += [root.parent / 'shared' / 'data', Path('/work/shared/data')]
+    for base in bases:
+        for folder in (base / TAROT, base):
+            if (folder / name).is_file():
+                return folder / name
+    return None
+
+
+def tarot_bin(csv_path: Path, out: Path) -> tuple[Path, np.ndarray]:
+    """The BAT export as the DataFlash log it came from (no Inst column: BAT before 4.0)."""
+    with csv_path.open(newline='', encoding='utf-8') as handle:
+        rows = np.array([[float(r[c]) for c in TAROT_COLUMNS] for r in csv.DictReader(handle)])
+    w = DataFlashWriter()
+    w.define('BAT', *BAT_FORMAT_OLD)
+    for r in rows:
+        w.write('BAT', int(r[0]), *r[1:])
+    return w.save(out), rows
+
+
+def test_tarot_flight_from_a_dataflash_log(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    from bhm_nodes.tools.evaluate import main
+
+    source = tarot_csv('flight1_BAT.csv')
+    if source is None:
+        pytest.skip(f'real Tarot data absent: {TAROT}/flight1_BAT.csv not found in '
+                    '$BHM_SHARED_DATA, <repo>/../shared/data or /work/shared/data')
+    path, rows = tarot_bin(source, tmp_path / 'flight1.bin')
+    rec = read_recording(path)
+    assert len(rec) == len(rows) == 4289
+    assert rec.time_s == pytest.approx(rows[:, 0] * 1e-6, abs=1e-9)   # boot time, 1340 s on
+    assert rec.voltage_v == pytest.approx(rows[:, 1], abs=1e-5)
+    assert rec.current_a == pytest.approx(rows[:, 3], abs=1e-5)
+    assert rec.current_a.mean() == pytest.approx(50.9, abs=0.1)        # the README's figure
+    # Temp is 0 throughout (no sensor); CurrTot agrees with the integrated current (0.3 %).
+    assert rec.warnings == ['BAT: the temperature is 0 in every sample, taken as no sensor']
+    out = tmp_path / 'ev'
+    battery = Path(__file__).resolve().parents[2] / 'config' / 'battery_tattu_6s_22ah.yaml'
+    assert main([str(path), '--battery', str(battery), '--output', str(out), '--quiet',
+                 '--methods', 'soc_slope_ema', '--period-s', '30.0']) == 0
+    capsys.readouterr()
+    with (out / 'estimates.csv').open(newline='', encoding='utf-8') as handle:
+        soc = np.array([float(r['soc']) for r in csv.DictReader(handle)])
+    assert soc.size == 4289
+    # Against ArduPilot's own coulomb count from the rested start (22 Ah assumed, as the
+    # README); measured: RMSE 1.9 %, 0.1 % at the end.
+    ref = soc[0] - (rows[:, 4] - rows[0, 4]) / 22000.0
+    assert float(np.sqrt(np.mean((soc - ref) ** 2))) < 0.04
+    assert abs(soc[-1] - ref[-1]) < 0.03
