@@ -275,6 +275,9 @@ def read_dataflash(path: str | Path, *, instance: int = 0) -> Recording:
     file = Path(path)
     _check_instance(instance)
     log = DFReader_binary.__new__(DFReader_binary)
+    # The time base DFReader works out (GPS time) is not used: TimeUS is read as logged. Without
+    # a GPS in the log, working it out parses every message of the log in Python.
+    log.init_clock = lambda: None
     try:
         with _captured_output(descriptors=True) as printed:
             log.__init__(str(file), zero_time_base=True)  # type: ignore[misc]

@@ -1,9 +1,11 @@
 """`sensor_replay` node: publishes a recorded flight as `battery/state`, with its own timing.
 
-Reads a rosbag2 (directory, `.mcap` or `.db3`) or a CSV (SPEC section 9). Bag messages are
-republished byte for byte, header stamps included; a CSV is converted to BatteryState (current
-negated to the ROS convention). `truth/battery_state` is republished when the recording has it
-(bag topic `/truth/battery_state`, CSV column `soc_true`). Exits 0 at the end of the file.
+Reads a rosbag2 (directory, `.mcap` or `.db3`), a CSV (SPEC section 9), or a PX4 ULog / ArduPilot
+DataFlash flight log (battery `instance`, see `bhm_nodes.recordings`). Bag messages are republished
+byte for byte, header stamps included; a CSV or a log is converted to BatteryState (current negated
+to the ROS convention; a log's stamps are the autopilot's boot time). `truth/battery_state` is
+republished when the recording has it (bag topic `/truth/battery_state`, CSV column `soc_true`).
+Exits 0 at the end of the file.
 """
 from __future__ import annotations
 
@@ -22,13 +24,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.tracker import Sample
-from bhm_nodes.io import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC, TRUTH_TOPIC,
+from bhm_nodes.io import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC, TRUTH_TOPIC, Recording,
                           RecordingError, read_csv, typestore)
+from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import ConfigError, Param, declare
 
 PARAMS = (
-    Param('file', '', 'recording to replay: bag directory, .mcap, .db3 or .csv'),
+    Param('file', '', 'recording to replay: bag directory, .mcap, .db3, .csv, PX4 ULog (.ulg) '
+          'or ArduPilot DataFlash log (.bin)'),
     Param('topic', DEFAULT_TOPIC, 'BatteryState topic inside a bag'),
     Param('truth_topic', TRUTH_TOPIC, 'truth BatteryState topic inside a bag (optional)'),
     Param('rate', 1.0, 'speed factor: 1.0 = real time, 0.0 = as fast as reliable subscribers '
@@ -37,6 +41,9 @@ PARAMS = (
     Param('loop', False, 'start again at the end instead of exiting'),
     Param('publish_clock', False, 'publish the recording time on /clock'),
     Param('current_sign', 'discharge-positive', f'CSV current sign, one of {CURRENT_SIGNS}'),
+    Param('instance', 0, 'battery instance in a flight log: the battery_status instance of a '
+          'ULog, the BAT Inst of a DataFlash log (BAT/BAT2 before ArduPilot 4.0); 0 = the first',
+          0, 255),
     Param('wait_for_subscribers', 0, 'wait for this many battery/state subscribers first', 0, 100),
     Param('wait_timeout_s', 30.0, 'give up waiting for subscribers after this long, s',
           0.0, 3600.0),
@@ -131,8 +138,7 @@ def _read_bag_items(path: Path, topic: str, truth_topic: str) -> Iterator[Item]:
             yield log_ns * 1e-9, kinds[conn.topic], bytes(raw)
 
 
-def _csv_items(path: Path, current_sign: str, frame_id: str) -> Iterator[Item]:
-    rec = read_csv(path, current_sign=current_sign)
+def _recording_items(rec: Recording, frame_id: str) -> Iterator[Item]:
     for k, sample in enumerate(rec.samples()):
         yield sample.t_s, 'state', conv.battery_state_from_sample(sample, frame_id=frame_id)
         if rec.soc_true is not None:
@@ -148,7 +154,8 @@ class SensorReplay(Node):
         super().__init__('sensor_replay')
         self.p = declare(self, PARAMS)
         if not self.p['file']:
-            msg = "parameter 'file' is required (a bag directory, .mcap, .db3 or .csv)"
+            msg = ("parameter 'file' is required (a bag directory, .mcap, .db3, .csv, .ulg or "
+                   ".bin)")
             raise ConfigError(msg)
         self.path = Path(self.p['file'])
         if not self.path.exists():
@@ -157,7 +164,18 @@ class SensorReplay(Node):
         if self.p['current_sign'] not in CURRENT_SIGNS:
             msg = f"parameter 'current_sign' must be one of {CURRENT_SIGNS}"
             raise ConfigError(msg)
-        self.is_csv = not (self.path.is_dir() or self.path.suffix in ('.mcap', '.db3'))
+        self.log: Recording | None = None
+        if detect_log_format(self.path) is not None:
+            # Read once: a log is converted as a whole, and its warnings are said at start-up.
+            self.log = read_flight_log(self.path, instance=self.p['instance'])
+            for warning in self.log.warnings:
+                self.get_logger().warn(warning)
+        elif self.p['instance'] != 0:
+            msg = (f"parameter 'instance' ({self.p['instance']}) selects a battery in a flight "
+                   f'log; {self.path} is a bag or a CSV, which holds one battery')
+            raise ConfigError(msg)
+        self.is_csv = self.log is None and not (self.path.is_dir()
+                                                or self.path.suffix in ('.mcap', '.db3'))
         # Fail at start-up, with the reason, on a file that cannot be read at all.
         next(iter(self.items()), None)
         self.state_pub = self.create_publisher(BatteryState, 'battery/state', REPLAY_QOS)
@@ -168,8 +186,11 @@ class SensorReplay(Node):
 
     def items(self) -> Iterator[Item]:
         """The recording's messages in order."""
+        if self.log is not None:
+            return _recording_items(self.log, self.p['frame_id'])
         if self.is_csv:
-            return _csv_items(self.path, self.p['current_sign'], self.p['frame_id'])
+            return _recording_items(read_csv(self.path, current_sign=self.p['current_sign']),
+                                    self.p['frame_id'])
         return _bag_items(self.path, self.p['topic'], self.p['truth_topic'])
 
     def wait_for_subscribers(self) -> None:
