@@ -1,4 +1,4 @@
-"""Validation of `bhm-identify` (not a unit test): prints the figures quoted in the README.
+"""Validation of `bhm-identify` (not a unit test): prints the figures in docs/validation.md.
 
 (a) PyBaMM truth: a DFN cell with a lumped thermal model runs an HPPC test; an rc2 model is
     identified from it (through the same code as `bhm-identify`, battery file written and
@@ -34,7 +34,7 @@ from bhm_nodes.tools.identify import write_battery_yaml
 
 DATA = Path(__file__).resolve().parents[1].parent / 'shared' / 'data' / \
     'lg_hg2_btc_oxford_brookes'
-HEAT_TRANSFER_W_M2K = 25.0   # forced air on a flying drone's pack; SPEC 10: set deliberately
+HEAT_TRANSFER_W_M2K = 25.0   # forced air on a flying drone's pack: set deliberately
 
 
 def write_and_load(ident: Identification, folder: Path, name: str) -> Battery:

@@ -1,13 +1,13 @@
-"""Accuracy on PyBaMM missions (issues 4 and 5; not a unit test): prints the README figures.
+"""Accuracy on PyBaMM missions (not a unit test): prints the figures of docs/validation.md.
 
 A PyBaMM DFN cell (lumped thermal) runs its own HPPC test; `bhm-identify` turns it into an rc2
 battery file for a `--series` x `--parallel` pack of that cell. `bhm-simulate --truth pybamm`
 flies a mission of config/missions on that pack, with sensor noise and a current bias. Then,
 through the same core as `bhm-evaluate` (`bhm_nodes.evaluate.evaluate`):
 
-(a) issue 4: cc, ekf and ukf started 10 % below the true SOC; SOC RMSE over the flight
+(a) SOC: cc, ekf and ukf started 10 % below the true SOC; SOC RMSE over the flight
     (target <= 1 % for the ukf);
-(b) issue 5: the ukf with the mission's flight plan and the unscented predictor: EOD error of
+(b) EOD: the ukf with the mission's flight plan and the unscented predictor: EOD error of
     every prediction from lambda = 0.25 on (target <= 2 % of the true EOD), and how often the
     true EOD is inside the predicted bounds after the first minute (target >= 90 %).
 
@@ -66,7 +66,7 @@ class Setup:
 
 
 def write_spec_csv(path: Path, rec: Recording) -> Path:
-    """A SPEC 9 CSV (discharge positive) of a PyBaMM record."""
+    """A CSV recording (discharge positive) of a PyBaMM record."""
     rows = ['time_s,voltage_v,current_a,temperature_c']
     temps = rec.temperature_c if rec.temperature_c is not None else np.full(len(rec), 25.0)
     rows += [f'{t:.3f},{v:.6f},{i:.6f},{c:.3f}'
@@ -132,7 +132,7 @@ def run_estimator(rec: Recording, battery: Battery, estimator: str, initial_soc:
 
 @dataclass(frozen=True)
 class EodFigures:
-    """Issue 5's figures for one series of predictions."""
+    """The EOD figures for one series of predictions."""
 
     n: int
     max_abs_error_from_025: float   # fraction of the true EOD
@@ -238,7 +238,7 @@ def plot(path: Path, evs: dict[str, Evaluation], preds: tuple[np.ndarray, ...],
 
 def run_seed(setup: Setup, bag: Path, battery_file: Path, label: str,
              plots: Path | None) -> dict[str, float]:
-    """Issue 4's and issue 5's figures for one simulated flight and one battery file."""
+    """The SOC and EOD figures for one simulated flight and one battery file."""
     battery = load_battery(battery_file)
     plan = load_flight_plan(setup.mission)
     rec = read_recording(bag)

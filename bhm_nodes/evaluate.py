@@ -1,10 +1,12 @@
-"""Offline evaluation of a recording: the nodes' core run over a whole file (SPEC 9).
+"""Offline evaluation of a recording: the nodes' core run over a whole file.
 
 `evaluate(recording, battery, config)` runs `SocTracker` and `Prognoser` over the samples in
 order, exactly as the estimator and prognoser nodes do (the prognoser at time t sees only data up
-to t), and computes the SPEC 9 metrics, and per prediction method the prognostic metrics of
-SPEC 5 (`prognostic_metrics`: alpha-lambda accuracy, prognostic horizon, relative accuracy,
-calibration) under `metrics['prognostics']`. No ROS.
+to t), and computes the accuracy metrics (SOC and voltage RMSE, EOD and RUL errors at lambda),
+and per prediction method the prognostic metrics (`prognostic_metrics`: alpha-lambda accuracy,
+prognostic horizon, relative accuracy, calibration) under `metrics['prognostics']`. No ROS.
+Definitions: docs/equations.md, Accuracy and prognostic metrics; the keys of `metrics.json`:
+docs/formats.md.
 """
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ source: >
   per cell, 25 degC), Table 3 (R0, Rp, Cp at 25 degC), eq 15 (EKF tuning, adapted below).
 assumptions:
   - >-
-    Table 3's R0, Rp, Cp are taken as values for the whole 6S pack, not per cell (70 mOhm per cell would sag each cell by about 2 V at a 5C drone current); SPEC section 2.1.
+    Table 3's R0, Rp, Cp are taken as values for the whole 6S pack, not per cell (70 mOhm per cell would sag each cell by about 2 V at a 5C drone current).
   - >-
     The OCV polynomial of Table 2 is per cell (3.353 V at SOC 0, 4.169 V at SOC 1) and is scaled by the 6 cells in series.
   - >-

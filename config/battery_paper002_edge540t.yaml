@@ -1,7 +1,8 @@
 # Battery file: one powertrain battery of NASA's Edge-540T electric aircraft (paper 002, Quach,
 # Bole, Daigle et al., "Battery charge depletion prediction on an electric aircraft"): a 5-cell
 # LiPo pack (two parallel strings of five 3900 mAh cells, 7.8 Ah, 21 V full), modelled by the
-# 3-capacitor equivalent circuit of paper 002 Table 1 with the corrected dynamics of SPEC 2.3.
+# 3-capacitor equivalent circuit of paper 002 Table 1 with corrected dynamics
+# (docs/equations.md, NASA Edge-540T circuit).
 name: paper002_edge540t_5s2p
 source: >
   Paper 002: section 3.1 (each battery: two sets of five series-connected 4.2 V 3900 mAh LiPo
@@ -11,7 +12,7 @@ assumptions:
   - >-
     Table 1 values are per battery, i.e. for one 5S2P pack, not per cell: qmax = 2.88e4 C is 8.0 Ah, the pack's 7.8 Ah rating, and qmax/Cb(1) = 20.1 V, about the 21 V of a full 5-cell pack. They are therefore entered at model level pack.
   - >-
-    The dynamics are those of SPEC 2.3 (Daigle et al.; the structure of NASA ProgPy's BatteryCircuit), not the garbled matrix printed as eq 6 of paper 002: ib = i + v/Rp, dqb/dt = -ib, dqcp/dt = ib - Vcp/Rcp, dqcs/dt = ib - Vcs/Rs.
+    The dynamics are those of docs/equations.md, NASA Edge-540T circuit (Daigle et al.; the structure of NASA ProgPy's BatteryCircuit), not the garbled matrix printed as eq 6 of paper 002: ib = i + v/Rp, dqb/dt = -ib, dqcp/dt = ib - Vcp/Rcp, dqcs/dt = ib - Vcs/Rs.
   - >-
     Rp (parasitic self-discharge resistance) is not given in the paper: 1e4 Ohm is ProgPy's default for BatteryCircuit. It draws about 2 mA at 20 V and does not matter over a flight.
   - >-

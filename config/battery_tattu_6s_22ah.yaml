@@ -1,7 +1,7 @@
 # Battery file: the Tattu 6S LiPo of the Tarot T18 octocopter flights in
 # ../shared/data/drone_tarot_t18_ardupilot_flights (ArduPilot BAT logs, about 50 A). Nothing here
 # is a datasheet value: every number says where it comes from (see the assumptions).
-# bench/validate_tarot.py --identify re-derives the model numbers; the README gives the figures.
+# bench/validate_tarot.py --identify re-derives the model numbers; docs/validation.md gives the figures.
 name: tattu_6s_22ah
 source: >
   Capacity: the data's README (the source repository's electrochemical model of the "Tattu" pack
@@ -20,7 +20,7 @@ assumptions:
   - >-
     Limits: v_eod 18.0 V = 3.0 V per cell (the repository's VEOD); v_max 25.2 V = 4.2 V per cell (LiPo full charge); SOC floor 0.2 (paper 001's end of the main operating range).
   - >-
-    Filter tuning, derived, not fitted: initial std 0.05 for SOC (a generic OCV curve) and 0.05 V for Up; voltage noise 0.15 V, about 25 mV per cell of model error (as measured for identified models in the README) x 6 cells, beside which the power module's noise is small; SOC process noise 2e-6 per second: a 10 % capacity uncertainty at 2.3C drifts the SOC by 6.4e-5 per second, (6.4e-5)^2 x 500 s of flight; Up process noise 2 sigma^2 / tau = 1.5e-3 V^2/s with sigma = 10 % of Rp x 50 A; current noise 0.5 A (a Hall power module; the logged current integrates to within 1 mAh of ArduPilot's own counter).
+    Filter tuning, derived, not fitted: initial std 0.05 for SOC (a generic OCV curve) and 0.05 V for Up; voltage noise 0.15 V, about 25 mV per cell of model error (as measured for identified models in docs/validation.md) x 6 cells, beside which the power module's noise is small; SOC process noise 2e-6 per second: a 10 % capacity uncertainty at 2.3C drifts the SOC by 6.4e-5 per second, (6.4e-5)^2 x 500 s of flight; Up process noise 2 sigma^2 / tau = 1.5e-3 V^2/s with sigma = 10 % of Rp x 50 A; current noise 0.5 A (a Hall power module; the logged current integrates to within 1 mAh of ArduPilot's own counter).
 pack:
   series: 6
   parallel: 1

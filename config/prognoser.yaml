@@ -3,7 +3,7 @@
   ros__parameters:
     battery_file: ''
     methods: [unscented, voltage_sim_mean_power, soc_slope_ema]   # the first drives warnings
-    flight_plan: ''               # SPEC 9 flight plan; '' = forecast from the recent mean power
+    flight_plan: ''               # flight plan (docs/formats.md); '' = the recent mean power
     plan_start_stamp_s: -1.0      # stamp of the plan's t = 0; -1 = the first estimate
     load_uncertainty: 0.3         # future load x U(1 - u, 1 + u) without a plan
     max_dt_s: 10.0                # longest adaptive step of unscented / monte_carlo

@@ -1,6 +1,8 @@
-"""Battery identification from HPPC tests (SPEC 3.1), ROS-free: what `bhm-identify` runs.
+"""Battery identification from HPPC tests, ROS-free: what `bhm-identify` runs.
 
-- `readers`: test files (SPEC CSV, rosbag2, Arbin/BTC exports) into a `Recording`.
+The equations: docs/equations.md, HPPC identification.
+
+- `readers`: test files (CSV recordings, rosbag2, Arbin/BTC exports) into a `Recording`.
 - `segment`: rests, steps and pulses from the current; full charges, SOC, capacity runs.
 - `ocv_fit`: OCV from rest voltages (and a slow-discharge shape), monotone table, polynomial.
 - `rc_fit`: R0 from pulse edges, RC branches by variable-projection least squares.

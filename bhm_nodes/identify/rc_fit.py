@@ -1,8 +1,9 @@
 """Pulse analysis: R0 from the voltage steps at the pulse edges, RC branches by least squares.
 
-- R0 (001 eq 2.2, SPEC 3.1): `R0 = (|V_B - V_A| + |V_D - V_C|) / (|I_on| + |I_off|)`, A/B the
-  samples before/after the onset, C/D before/after the end. What the sampling cannot resolve
-  (time constants below the first sample after an edge) is lumped into R0.
+- R0 (paper 001 eq 2.2; docs/equations.md, HPPC identification):
+  `R0 = (|V_B - V_A| + |V_D - V_C|) / (|I_on| + |I_off|)`, A/B the samples before/after the
+  onset, C/D before/after the end. What the sampling cannot resolve (time constants below the
+  first sample after an edge) is lumped into R0.
 - RC branches: in a window of the record (a pulse, its relaxation and, by default, the SOC
   step and the long rest after it), `v = OCV(soc) - R0 i - sum_j U_j + c`, each branch the
   exact zero-order-hold response `U_k = a_k U_(k-1) + R_j (1 - a_k) i_k`, `a_k = exp(-dt/tau_j)`,
@@ -13,7 +14,7 @@
 - `fit_windows`: time constants per SOC level, each window on its own; its branches run over a
   lead-in of the record before the window, so the window starts with the polarization the
   history left (with the level's own `R_j`), not with a free initial state a fit could abuse.
-- `fit_tables`: time constants shared by all levels (SPEC 3.1: more robust). One problem covers
+- `fit_tables`: time constants shared by all levels (more robust). One problem covers
   all windows, the branches run over the whole record and the resistances are SOC tables
   interpolated exactly as the product's models interpolate them, with an optional curvature
   penalty.

@@ -5,7 +5,7 @@ the way cyclers log a step: a sample at the end of each step and one just after 
 starts). A *segment* is a maximal run of samples with the same kind (rest, discharge, charge)
 and no jump of the current level; a *pulse* is a short segment (`max_pulse_s`, at most
 `max_pulse_soc` of the capacity) that starts from a rest. Pulses close in SOC, with no SOC step
-between them, form one *level* (SPEC section 3.1: a discharge pulse and a charge pulse at each
+between them, form one *level* (an HPPC test has a discharge pulse and a charge pulse at each
 SOC step). SOC is 1 at the end of each full charge (a long charge ending at the record's top
 voltage and followed by a rest) and is counted from there.
 """

@@ -1,7 +1,8 @@
 """The one place that knows both ROS messages and the core's types (and the sign convention).
 
 `sensor_msgs/BatteryState.current` is negative when discharging; the core's current is positive
-when discharging (SPEC section 1). The conversion happens here, once, in each direction.
+when discharging (docs/equations.md, Conventions). The conversion happens here, once, in each
+direction.
 """
 from __future__ import annotations
 

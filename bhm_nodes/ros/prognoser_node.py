@@ -47,7 +47,7 @@ PARAMS = (
     Param('sim_dt_s', 1.0, 'step of the forward simulation, s', 0.01, 60.0),
     Param('load_window_s', 100.0, 'window of the mean-power load forecast, s', 1.0, 3600.0),
     Param('ema_tau_s', 30.0, 'time constant of the SOC-slope moving average, s', 0.1, 3600.0),
-    Param('flight_plan', '', "flight-plan YAML (SPEC 9); '' = forecast from the recent load"),
+    Param('flight_plan', '', "flight-plan YAML file; '' = forecast from the recent load"),
     Param('plan_start_stamp_s', -1.0, "stamp of the plan's t = 0 (s); -1 = the first estimate",
           -1.0, 1e10),
     Param('load_uncertainty', 0.3, 'u of the load multiplier U(1-u, 1+u) without a plan',

@@ -1,4 +1,4 @@
-"""Electrical power of a multirotor flight, leg by leg (SPEC section 6).
+"""Electrical power of a multirotor flight, leg by leg (energy model: docs/equations.md).
 
 Hover and climb from momentum theory, `P = (m g)^1.5 / sqrt(2 rho A) / eta` (plus the climb
 power `m g v_z / eta`); cruise from paper 000 eq 1, `P[kW] = m v[km/h] / (370 eta r) + P_elec`,

@@ -1,11 +1,11 @@
-"""Writing simulated flights: a rosbag2 (MCAP) with the sensor and the truth, or a SPEC 9 CSV.
+"""Writing simulated flights: a rosbag2 (MCAP) with the sensor and the truth, or a CSV recording.
 
 The bag holds `/battery/state` (what the sensor measured) and `/truth/battery_state` (the truth,
 `percentage` = true SOC), both `sensor_msgs/BatteryState` with the ROS sign convention (negative
 current = discharging), stamped `START_NS` + the flight time. `sensor_replay` plays it and
-`bhm_nodes.io.read_recording` reads it back. The CSV has the SPEC 9 columns (`time_s,
-voltage_v, current_a` discharge positive, `temperature_c`, `soc_true`) and the true voltage and
-current as extra columns, which the readers ignore. Uses rosbags, no ROS.
+`bhm_nodes.io.read_recording` reads it back. The CSV has the recording columns (docs/formats.md:
+`time_s, voltage_v, current_a` discharge positive, `temperature_c`, `soc_true`) and the true
+voltage and current as extra columns, which the readers ignore. Uses rosbags, no ROS.
 """
 from __future__ import annotations
 
@@ -100,7 +100,7 @@ def write_bag(output: Path, rec: SimulatedRecording, *, technology: str = 'lipo'
 
 
 def write_csv(output: Path, rec: SimulatedRecording) -> None:
-    """Write the SPEC 9 CSV (current discharge positive) with the truth as extra columns."""
+    """Write the CSV recording (current discharge positive) with the truth as extra columns."""
     columns = (rec.time_s, rec.voltage_v, rec.current_a, rec.temperature_c, rec.soc_true,
                rec.voltage_true_v, rec.current_true_a)
     formats = ('{:.4f}', '{:.5f}', '{:.5f}', '{:.3f}', '{:.7f}', '{:.5f}', '{:.5f}')

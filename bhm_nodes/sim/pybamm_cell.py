@@ -1,11 +1,11 @@
-"""PyBaMM cells as simulated truths: a DFN with a lumped thermal model, IDAKLU (SPEC 10).
+"""PyBaMM cells as simulated truths: a DFN with a lumped thermal model, IDAKLU.
 
 `pybamm_cell(set_name)` builds the cell (PyBaMM is imported only then: it is an optional,
 heavy dependency); `run_experiment` runs an experiment from a given SOC and returns it as a
 `Recording`; `hppc_steps`, `drone_steps`, `slow_steps` are the test protocols of
 bench/validate_identify.py; `fly_pybamm` flies a flight plan on a pack of identical cells.
 
-Choices (SPEC 10):
+Choices:
 - Every discharge step is "for N s or until the cut-off", and the data are cut at the first
   crossing: a voltage limit only ends the step it is on.
 - The heat transfer coefficient of the lumped thermal model is set on purpose
@@ -136,7 +136,7 @@ def run_experiment(cell: PybammCell, steps: list[Any], *, initial_soc: float = 1
 
 
 def hppc_steps(v_min: float, v_max: float) -> list[str]:
-    """SPEC 3.1 at 8 % steps down to the cut-off (as the LG HG2 tests run): at each level a
+    """An HPPC test at 8 % steps down to the cut-off (as the LG HG2 tests run): at each level a
     10 s 3C discharge pulse and a 10 s 1C charge pulse with 40 s rests, then a 1C step and a
     1 h rest. Steps that are infeasible at the cut-off are skipped by PyBaMM."""
     cut = f'or until {v_min} V'

@@ -54,7 +54,7 @@ def simulate(seed: int = 7) -> dict[str, np.ndarray]:
     power = power_profile(flight_legs(drone), SIM_DT_S, total_s=3000.0, rng=rng)
     truth = simulate_power(cell, power, SIM_DT_S)
     # Simulate well past the cut-off, then end the recording one second after the first
-    # *measured* voltage at or below it (SPEC 9: the true EOD is defined on the measurement).
+    # *measured* voltage at or below it (the true EOD is defined on the measurement).
     step = int(round(SENSOR_DT_S / SIM_DT_S))
     idx = np.arange(step - 1, len(truth['t_s']), step)
     n = len(idx)
@@ -95,7 +95,7 @@ def write_bag(output: Path, data: dict[str, np.ndarray]) -> None:
 
 
 def write_plan(path: Path, drone: Multirotor) -> None:
-    """The mission as a SPEC 9 flight plan (what the pilot planned: no turbulence, no ramps)."""
+    """The mission as a flight plan (what the pilot planned: no turbulence, no ramps)."""
     names = ['armed', 'takeoff_climb', 'hover', 'cruise_out_payload', 'drop', 'climb',
              'cruise_back', 'hover', 'survey', 'loiter']
     legs = [{'name': n, 'duration_s': d, 'power_w': round(p, 1)}

@@ -1,4 +1,4 @@
-"""`bhm-simulate`: fly a flight plan on a simulated battery and write a recording (issue 5).
+"""`bhm-simulate`: fly a flight plan on a simulated battery and write a recording.
 
     bhm-simulate --flight-plan PLAN.yaml --battery BATTERY.yaml --output PATH
         [--truth {battery,pybamm}] [--pybamm-set Ecker2015] [--series N] [--parallel M]
@@ -12,7 +12,7 @@ The truth flies the plan from t = 0 until its loaded voltage reaches the cut-off
 or a PyBaMM DFN cell with a lumped thermal model scaled to a `--series` x `--parallel` pack
 (`--truth pybamm`; topology and cut-off default to the battery file's, when one is given).
 PATH is a new rosbag2 MCAP directory with `/battery/state` (measured: noise and bias) and
-`/truth/battery_state` (`percentage` = true SOC), or a SPEC 9 CSV with `soc_true`; both replay
+`/truth/battery_state` (`percentage` = true SOC), or a CSV recording with `soc_true`; both replay
 with `sensor_replay` and evaluate with `bhm-evaluate`. A summary goes to stdout. Bad input
 exits with status 2 and one line on stderr.
 """
@@ -151,7 +151,8 @@ def _summary(truth: TruthFlight, label: str, args: argparse.Namespace) -> str:
         if math.isfinite(truth.eod_s) and truth.delivered_ah < 0.5 * truth.capacity_ah * (
                 truth.soc[0]):
             lines.append('note: the cell delivered less than half of its charge before the '
-                         'cut-off: this set cannot hold the plan\'s rate (SPEC 10)')
+                         'cut-off: this set cannot hold the plan\'s rate (pick one that holds it, '
+                         'not Chen2020)')
     return '\n'.join(lines)
 
 

@@ -1,6 +1,6 @@
 # Flight plan: paper 001's delivery mission (section 2.2, after Suwe et al. 2022) for the
 # reference UAV of paper 001 section 2.1, a 10 kg hexacopter of the DJI Matrice 600 Pro class.
-# Leg powers come from the drone energy model of SPEC 6 (bhm_nodes.core.flight_plan): momentum
+# Leg powers come from the drone energy model (docs/equations.md): momentum
 # theory for climb, hover and descent, paper 000 eq 1 for cruise (floored at the hover power).
 # The powers are those of the whole vehicle, drawn from paper 001's whole pack
 # (config/battery_paper001_uav.yaml, 7S8P, 33.4 Ah), so power_share is 1.
@@ -10,7 +10,7 @@ source: >
   package, hover 10 s, descend and land; return the same way without the package. 10 km of
   horizontal flight, 1006.2 s in all. Reference UAV (section 2.1): 10 kg, six rotors.
   Energy model: paper 000 section 2.1 (eq 1, its r = 3, eta = 0.5, P_elec = 0.1 kW) and
-  momentum theory (SPEC 6).
+  momentum theory (docs/equations.md, Flight plans).
 assumptions:
   - >-
     Rotors: six of 21 in (0.5334 m), the propellers of the DJI Matrice 600 Pro (manufacturer's
@@ -28,7 +28,7 @@ assumptions:
     than the momentum-theory hover power (1508.7 W and 1171.7 W): eq 1 is a lift-to-drag estimate
     that a multirotor, which carries its weight on its rotors at every speed, does not reach.
     cruise_min_hover_fraction 1.0 floors the cruise at the hover power. Descent is flown at the
-    hover power (vortex-ring state, SPEC 6 as implemented in flight_plan.py).
+    hover power (vortex-ring state, as flight_plan.py implements it).
   - >-
     Check against paper 001 (simulated on config/battery_paper001_uav.yaml from SOC 0.95 as in
     the paper, 0.1 s steps, power solved for current at every step; tests/unit/test_flight_plan.py

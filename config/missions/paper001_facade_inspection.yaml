@@ -1,7 +1,7 @@
 # Flight plan: paper 001's facade-inspection mission (section 2.2, after Suwe et al. 2022) for
 # the reference UAV of paper 001 section 2.1, a 10 kg hexacopter of the DJI Matrice 600 Pro
 # class carrying 1.6 kg of camera equipment. Leg powers come from the drone energy model of
-# SPEC 6 (bhm_nodes.core.flight_plan): momentum theory for climb, hover and descent, paper 000
+# drone energy model (docs/equations.md): momentum theory for climb, hover and descent, paper 000
 # eq 1 for the inspection flight (floored at the hover power). Whole vehicle on paper 001's
 # whole pack (config/battery_paper001_uav.yaml), so power_share is 1.
 name: paper001_facade_inspection
@@ -10,10 +10,10 @@ source: >
   climb to 1.5 m, hover 5 s, fly around the building at 3.5 m from the facade, hover 5 s, climb
   3 m, hover 5 s, and so on to the fifth floor, then back to the ground; 619 s in all; 1.6 kg
   camera. Reference UAV (section 2.1): 10 kg, six rotors. Energy model: paper 000 section 2.1
-  (eq 1, r = 3, eta = 0.5, P_elec = 0.1 kW) and momentum theory (SPEC 6).
+  (eq 1, r = 3, eta = 0.5, P_elec = 0.1 kW) and momentum theory (docs/equations.md, Flight plans).
 assumptions:
   - >-
-    Inspection speed 2 m/s, not the "2 km/h" printed in paper 001 (and SPEC 7): one lap at
+    Inspection speed 2 m/s, not the "2 km/h" printed in paper 001: one lap at
     3.5 m from the facade is 4 x 50 m + 2 pi 3.5 m = 222.0 m (constant distance, rounded
     corners), 400 s at 2 km/h, so five laps alone would take 2000 s against the paper's 619 s
     for the whole mission. At 2 m/s the five laps take 555.0 s, which with the 45 s of hovers

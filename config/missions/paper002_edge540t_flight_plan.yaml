@@ -29,7 +29,7 @@ assumptions:
     same model reaches 17 V at 1403 s, against the paper's knee at about 1410 s.
   - >-
     Durations from section 4.3's list; section 3.3 puts the landing at 692 s, 13 s earlier than
-    the list's 705 s (60 + 275 + 228 + 142): the list is used, as in SPEC 5.
+    the list's 705 s (60 + 275 + 228 + 142): the list is used.
 uncertainty: 0.3                # paper 002: U(0.7, 1.3) on every leg's mean load
 after_last_leg: repeat          # phase 4's load until EOD (paper 002)
 legs:

@@ -1,4 +1,4 @@
-"""Coulomb counting and the EKF on the Thevenin model (SPEC 4)."""
+"""Coulomb counting and the EKF on the Thevenin model (docs/equations.md)."""
 from __future__ import annotations
 
 import dataclasses

@@ -42,7 +42,7 @@ def test_rc2_pack_file_with_plot(tmp_path: Path, capsys: pytest.CaptureFixture[s
     measured = float(out.split('capacity: measured ')[1].split(' Ah')[0])
     assert battery.capacity_ah == pytest.approx(2 * measured, rel=1e-4)
     assert len(battery.tuning.initial_std) == battery.model.n_states
-    # The pack model is the cell model scaled (SPEC 1): 6x the voltage (the identified SOC is
+    # The pack model is the cell model scaled: 6x the voltage (the identified SOC is
     # counted with the measured capacity, a few % off the truth's).
     x = battery.model.initial_state(0.5)
     assert float(battery.model.voltage(x, 0.0)) == pytest.approx(

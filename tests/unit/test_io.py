@@ -1,4 +1,4 @@
-"""Recordings: CSV and bag reading, and their error messages (SPEC 9)."""
+"""Recordings: CSV and bag reading, and their error messages (docs/formats.md)."""
 from __future__ import annotations
 
 import shutil

@@ -1,5 +1,6 @@
-"""The figures `make bench` prints from bench/latency.py: the two of issue 6 can be found by name
-alone, whatever else is printed, and the medians of repeated runs are what they say."""
+"""The figures `make bench` prints from bench/latency.py: the two targets (latency, CPU) can be
+found by name alone, whatever else is printed, and the medians of repeated runs are what they
+say."""
 from __future__ import annotations
 
 import importlib.util

@@ -1,4 +1,4 @@
-"""Prognostic metrics on hand-made prediction series (Saxena et al. 2010; SPEC 5)."""
+"""Prognostic metrics on hand-made prediction series (Saxena et al. 2010; docs/equations.md)."""
 from __future__ import annotations
 
 from collections.abc import Callable
