@@ -1,4 +1,4 @@
-"""Paper 002's Edge-540T experiment, simulated (not a unit test): prints the figures in the README.
+"""Paper 002's Edge-540T experiment, simulated (not a unit test): docs/validation.md's figures.
 
 The truth is the battery file's own model (`config/battery_paper002_edge540t.yaml`, Table 1)
 flying paper 002's flight plan (`config/missions/paper002_edge540t_flight_plan.yaml`: phases

@@ -1,4 +1,4 @@
-"""Paper 001's test condition on its two missions (not a unit test): the README's figures.
+"""Paper 001's test condition on its two missions (not a unit test): docs/validation.md.
 
 Paper 001 (section 3) starts its simulated battery at 95 % SOC and the estimators at 100 %, flies
 a delivery and a facade-inspection mission, and compares Coulomb counting, an EKF and a UKF
@@ -6,7 +6,7 @@ a delivery and a facade-inspection mission, and compares Coulomb counting, an EK
 product's pieces:
 
     flight plan (config/missions/paper001_*.yaml) -> power per fine step -> truth simulation
-    (power solved for the current at every step) -> sensor samples with noise -> SPEC 9 CSV
+    (power solved for the current at every step) -> sensor samples with noise -> CSV recording
     with soc_true -> `bhm_nodes.evaluate.evaluate` (what `bhm-evaluate --compare cc,ekf,ukf
     --initial-soc 1.0` runs) for each estimator.
 
@@ -157,7 +157,7 @@ def simulate_truth(kind: str, battery: Battery, power_w: FloatArray) -> Truth:
 
 
 def sensor_csv(truth: Truth, path: Path, rng: np.random.Generator) -> None:
-    """Write the 10 Hz measurement of `truth` with noise as a SPEC 9 CSV with soc_true.
+    """Write the 10 Hz measurement of `truth` with noise as a CSV recording with soc_true.
 
     Each sample is taken at the end of a sensor period: the voltage at that instant, the
     current averaged over the period (a sensor's anti-alias filter).

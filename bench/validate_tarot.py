@@ -1,4 +1,4 @@
-"""SOC on the real Tarot T18 flights (ArduPilot `BAT` logs), not a unit test: the README's figures.
+"""SOC on the real Tarot T18 flights (ArduPilot `BAT` logs), not a unit test: docs/validation.md.
 
 The three flights of ../shared/data/drone_tarot_t18_ardupilot_flights (6S pack, about 50 A, no
 end of discharge reached) have no true SOC. What can be checked:
@@ -21,7 +21,7 @@ voltage (R0 held), each validated on flights 2 and 3.
     PYTHONPATH=. .venv/bin/python bench/validate_tarot.py [--identify] [--plots DIR]
         [--csv-dir DIR] [--data DIR]
 
-`--csv-dir` writes each flight as a SPEC 9 CSV (`time_s, voltage_v, current_a`), so that
+`--csv-dir` writes each flight as a CSV recording (`time_s, voltage_v, current_a`), so that
 `bhm-evaluate DIR/flight1.csv --battery config/battery_tattu_6s_22ah.yaml --output runs/t1
 --compare ekf,ukf` runs the same.
 """
@@ -109,7 +109,7 @@ def read_bat_csv(path: Path) -> Flight:
 
 
 def write_spec_csv(flight: Flight, path: Path) -> None:
-    """The flight as a SPEC 9 CSV (current discharge positive, as logged)."""
+    """The flight as a CSV recording (current discharge positive, as logged)."""
     with path.open('w', newline='', encoding='utf-8') as handle:
         out = csv.writer(handle)
         out.writerow(['time_s', 'voltage_v', 'current_a'])
@@ -300,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--data', type=Path, default=None, help='folder of flight*_BAT.csv')
     parser.add_argument('--battery', type=Path, default=BATTERY_FILE)
     parser.add_argument('--plots', type=Path, default=None, help='write plots here')
-    parser.add_argument('--csv-dir', type=Path, default=None, help='write SPEC 9 CSVs here')
+    parser.add_argument('--csv-dir', type=Path, default=None, help='write CSV recordings here')
     parser.add_argument('--identify', action='store_true',
                         help='re-derive the model numbers of the battery file first')
     args = parser.parse_args(argv)

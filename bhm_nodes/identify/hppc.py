@@ -1,4 +1,4 @@
-"""Battery identification from an HPPC test (SPEC 3.1): the pipeline behind `bhm-identify`.
+"""Battery identification from an HPPC test: the pipeline behind `bhm-identify`.
 
 1. Segment the record by its current (`segment`): rests, steps, pulses; check the current sign
    physically (the voltage sags when a discharge starts).
@@ -16,6 +16,8 @@
    the edge sample intervals, and each OCV point gets the polarization the fitted model still
    holds at the end of its rest (a rest of finite length has not fully relaxed), then 3-4
    repeat.
+
+The steps and their equations: docs/equations.md, HPPC identification.
 
 `battery_document` turns the result into a battery file; `simulate_battery` re-simulates a
 loaded battery (the product's own model, `bhm_nodes.core.battery.load_battery`) over a record.
@@ -512,7 +514,7 @@ def _pulse_results(t: FloatArray, v: FloatArray, i: FloatArray, level: list[Puls
 
 def _select_points(points: list[OcvPoint], segments: list[Segment],
                    notes: list[str]) -> list[OcvPoint]:
-    """Discharge-branch rests plus the full-charge rests (drones discharge; SPEC 3.1)."""
+    """Discharge-branch rests plus the full-charge rests (a drone's battery discharges)."""
     chosen = [p for p in points if p.branch == DISCHARGE or p.soc >= 0.98]
     skipped = len(points) - len(chosen)
     if len(chosen) < 2:

@@ -1,6 +1,6 @@
 """OCV from a test: rest voltages vs SOC, a monotone table or the degree-6 polynomial.
 
-SPEC 3.1: the voltage at the end of each long rest (the mean over its last 5 %, against noise)
+The voltage at the end of each long rest (the mean over its last 5 %, against noise)
 against the SOC counted from the full charge gives OCV points. They are made strictly
 increasing by isotonic regression (pool adjacent violators; pooled points become one knot),
 joined by a cubic (a not-a-knot spline over the pulse levels when it is strictly increasing
@@ -8,7 +8,7 @@ there, the monotone and local PCHIP elsewhere; tabulated every 1 % SOC: linear i
 between rests 10 % apart errs by up to ~20 mV on paper 000's curve, PCHIP by 4 mV, the spline
 by 1 mV) and the table is
 extended to cover SOC 0..1 by linear extrapolation with the slope of its end segment when the
-rests do not reach both ends.
+rests do not reach both ends. (The equations: docs/equations.md, HPPC identification.)
 A slow (C/20-C/25) discharge from an OCV file gives the shape between the rests; its IR drop,
 hysteresis and drift against the HPPC rests are removed by pinning it to the rest voltages: the
 offset `rest - shape` at each rest is interpolated linearly in SOC (held constant beyond the

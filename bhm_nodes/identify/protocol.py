@@ -1,4 +1,4 @@
-"""Synthetic HPPC tests: a protocol (SPEC 3.1) run on one of the product's battery models.
+"""Synthetic HPPC tests: a protocol of pulses and SOC steps run on one of the product's models.
 
 For round-trip tests (simulate known parameters, identify, compare) and for trying protocols:
 an optional CC-CV charge to full, then at each SOC level a train of pulses with rests between

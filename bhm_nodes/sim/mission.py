@@ -1,4 +1,4 @@
-"""A flight plan flown by a simulated truth, sampled by a simulated sensor (issue 5, item 3).
+"""A flight plan flown by a simulated truth, sampled by a simulated sensor.
 
 The truth flies the plan's legs in order (power legs solved for the current at every step,
 current legs as they are) from t = 0; after the last leg it keeps the last leg's load until the

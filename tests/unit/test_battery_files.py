@@ -1,4 +1,4 @@
-"""Battery files: the presets, cell-to-pack scaling (SPEC section 1) and parsing errors."""
+"""Battery files: the presets, cell-to-pack scaling (docs/equations.md) and parsing errors."""
 from __future__ import annotations
 
 import copy

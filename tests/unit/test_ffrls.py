@@ -1,4 +1,4 @@
-"""FFRLS identification of the Thevenin 1RC parameters (SPEC 3.2, `bhm_nodes.core.ffrls`).
+"""FFRLS identification of the Thevenin 1RC parameters (`bhm_nodes.core.ffrls`).
 
 The truth is `TheveninModel` with its exact ZOH step, sampled as the estimators use it: the
 current `i_k` is held over `(t_{k-1}, t_k]` and `v_k` is read at `t_k` with `i_k`. The pack is a
@@ -90,7 +90,7 @@ def test_coefficient_mapping_round_trips(discretization: str, dt_s: float) -> No
 
 @pytest.mark.parametrize('dt_s', [0.1, 1.0, 10.0])
 def test_bilinear_formulas_are_the_tustin_transform_of_the_circuit(dt_s: float) -> None:
-    """SPEC 3.2: H(z) = (a2 + a3/z)/(1 - a1/z) equals G(s) = R0 + Rp/(1 + tau s) at Tustin's s."""
+    """Tustin: H(z) = (a2 + a3/z)/(1 - a1/z) equals G(s) = R0 + Rp/(1 + tau s) at Tustin's s."""
     a1, a2, a3 = arx_coefficients(R0_OHM, RP_OHM, CP_F, dt_s, discretization='bilinear')
     for omega in np.geomspace(1e-4, 0.99 * math.pi / dt_s, 25):
         z = cmath.exp(1j * omega * dt_s)

@@ -1,4 +1,4 @@
-"""Flight plans (SPEC 9), the drone energy model (SPEC 6) and the mission library (SPEC 5, 7)."""
+"""Flight plans (docs/formats.md), the drone energy model and the mission library."""
 from __future__ import annotations
 
 import copy

@@ -1,4 +1,4 @@
-"""Identification inputs: segmentation, file formats (SPEC CSV, bag, Arbin) and bad input."""
+"""Identification inputs: segmentation, file formats (CSV recording, bag, Arbin) and bad input."""
 from __future__ import annotations
 
 import subprocess

@@ -1,4 +1,4 @@
-"""NASA Edge-540T circuit (paper 002 Table 1, SPEC 2.3): fine reference, Jacobians, shapes."""
+"""NASA Edge-540T circuit (paper 002 Table 1): fine reference, Jacobians, shapes."""
 from __future__ import annotations
 
 import dataclasses
@@ -23,7 +23,7 @@ def edge() -> NasaCircuitModel:
 
 
 def reference_rhs(p: dict[str, float]):
-    """The continuous dynamics of SPEC 2.3, written out again for the reference."""
+    """The continuous dynamics of docs/equations.md, written out again for the reference."""
     def rhs(_t: float, y: np.ndarray, i: float) -> np.ndarray:
         qb, qcp, qcs = y
         s = 1.0 - (p['qmax_c'] - qb) / p['cmax_c']
@@ -51,7 +51,7 @@ def test_interface_and_table1_checks(edge: NasaCircuitModel) -> None:
     x = edge.initial_state(np.array([0.0, 0.4, 1.0]))
     np.testing.assert_allclose(x[:, 0], [300.0, 0.4 * 2.85e4 + 300.0, 2.88e4])
     np.testing.assert_allclose(edge.soc(x), [0.0, 0.4, 1.0], atol=1e-15)
-    # SPEC 2.3: at SOC 1, Cb = 1434 F and Vb = qmax/Cb = 20.1 V.
+    # At SOC 1, Cb = 1434 F and Vb = qmax/Cb = 20.1 V.
     assert float(edge.voltage(edge.initial_state(1.0), 0.0)) == pytest.approx(
         2.88e4 / (19.4 + 1576 + 41.7 - 203), rel=1e-12)
     assert float(edge.open_circuit_voltage(1.0)) == pytest.approx(20.08, abs=0.01)

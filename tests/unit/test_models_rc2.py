@@ -100,7 +100,7 @@ def test_jacobians_match_central_differences(table_model: Rc2Model, current_a: f
     num_h = central_jacobian(lambda z: m.voltage(z, current_a), x, abs_step=1e-7)
     jac_h = m.output_jacobian(x, current_a)
     np.testing.assert_allclose(jac_h, num_h, rtol=1e-6, atol=1e-8)
-    # SPEC eq 2.4 in this state order: [dOCV/dsoc - i dRi/dsoc, -1, -1].
+    # Paper 001's eq 2.4 in this state order: [dOCV/dsoc - i dRi/dsoc, -1, -1].
     s = x[:, 0]
     np.testing.assert_array_equal(jac_h[:, 1:], -1.0)
     if current_a == 0.0:

@@ -1,4 +1,4 @@
-"""EOD/RUL predictors: unscented transform, Monte Carlo, the recent-mean baseline (SPEC 5)."""
+"""EOD/RUL predictors: unscented transform, Monte Carlo, the recent-mean baseline."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""EOD simulation and the prognoser's methods (SPEC 5)."""
+"""EOD simulation and the prognoser's methods (docs/equations.md, EOD prediction)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""NASA ProgPy's `BatteryCircuit` as an independent oracle for `NasaCircuitModel` (SPEC 2.3).
+"""NASA ProgPy's `BatteryCircuit` as an independent oracle for `NasaCircuitModel`.
 
 ProgPy parameterizes the same circuit differently:
 `Cb = Cbp0 s^3 + Cbp1 s^2 + Cbp2 s + Cbp3`, `Rcp = Rcp0 + Rcp1 exp(Rcp2 (1 - s))`, a constant

@@ -1,6 +1,6 @@
 """The fast paths of the models and estimators reproduce the straightforward implementation.
 
-The values pinned below were recorded with the implementation before the speed work of issue 4
+The values pinned below were recorded with the implementation before the speed work
 (item 5): per-call numpy on the public `BatteryModel` methods, the process noise rebuilt and the
 states re-validated at every step. The estimators must reproduce those SOC traces, states and
 covariances to round-off (1e-12 in SOC), and every model method its former values, on scenarios
