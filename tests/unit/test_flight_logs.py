@@ -655,7 +655,8 @@ def test_tarot_flight_from_a_dataflash_log(tmp_path: Path,
         soc = np.array([float(r['soc']) for r in csv.DictReader(handle)])
     assert soc.size == 4289
     # Against ArduPilot's own coulomb count from the rested start (22 Ah assumed, as the
-    # README); measured: RMSE 1.9 %, 0.1 % at the end.
+    # README); measured: RMSE 2.1 %, -0.3 % at the end, at most 4.6 % (the EKF; the CSV of
+    # the same flight gives the same).
     ref = soc[0] - (rows[:, 4] - rows[0, 4]) / 22000.0
     assert float(np.sqrt(np.mean((soc - ref) ** 2))) < 0.04
     assert abs(soc[-1] - ref[-1]) < 0.03
