@@ -94,6 +94,7 @@ setup(
             f'prognoser = {PACKAGE}.ros.prognoser_node:main',
             f'recorder = {PACKAGE}.ros.recorder:main',
             f'aircraft_summary = {PACKAGE}.ros.aircraft_summary:main',
+            f'mavlink_bridge = {PACKAGE}.ros.mavlink_bridge:main',
             f'bhm-launch = {PACKAGE}.tools.launch:main',
             f'bhm-record = {PACKAGE}.ros.recorder:main',
             f'bhm-demo = {PACKAGE}.tools.demo:main',
