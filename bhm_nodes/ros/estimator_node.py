@@ -14,6 +14,11 @@ publishers (half a millisecond more CPU per sample). On `rcl`, the tracker's C s
 others go to `on_sample`, which runs `process`, as the rclpy subscription does for every sample;
 the node keeps the loop told of its SOC level and the prognoser's warning, which the outputs
 carry. rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
+
+`input_location` selects one battery of a topic that carries several (MAVROS's
+`/mavros/battery`, with `location` 'id0', 'id1', ...): only the BatteryStates whose `location`
+equals it are samples; the others are counted (`samples_other_location`) and dropped before the
+tracker. The C sample path cannot filter, so a non-empty `input_location` takes the rclpy path.
 """
 from __future__ import annotations
 
@@ -57,6 +62,8 @@ PARAMS = (
     *SOC_WARNING_PARAMS,
     EXECUTOR_PARAM,
     SAMPLE_PATH_PARAM,
+    Param('input_location', '', "take only the battery/state messages whose location equals "
+          "this (one battery of a shared topic, e.g. MAVROS's 'id0'); '' = every message"),
     Param('eod_timeout_s', 60.0, "the prognoser's last warning counts for this long without a "
           'new bhm/eod (s, wall time)', 0.1, 86400.0),
 )
@@ -105,8 +112,14 @@ class EstimatorNode(Node):
         # with the fast path's samples by the executor's.
         self.bookkeeping = threading.Lock()
         self.fast_core: Any = None   # the tracker's C step, when the sample loop has it
+        self.input_location = p['input_location']
+        self.n_other_location = 0
         # Last: samples may arrive (on another thread, for rcl) as soon as this is made.
-        if p['sample_path'] == 'rcl':
+        if p['sample_path'] == 'rcl' and self.input_location:
+            self.get_logger().info(
+                f"input_location {self.input_location!r}: sample_path rclpy (the C sample path "
+                'cannot filter by location)')
+        elif p['sample_path'] == 'rcl':
             self._start_sample_loop()
         if self.sample_loop is None:
             # One output message of each kind, filled for every sample (publish copies it):
@@ -201,6 +214,9 @@ class EstimatorNode(Node):
 
     def on_battery_state(self, msg: BatteryState) -> None:
         """sample_path rclpy: one sample in, its estimate and BatteryState out."""
+        if self.input_location and msg.location != self.input_location:
+            self.n_other_location += 1   # another battery of a shared topic
+            return
         result = self.process(conv.sample_from_battery_state(msg))
         if result is None:
             return
@@ -265,6 +281,9 @@ class EstimatorNode(Node):
                   'samples_fast_path': str(n_fast),
                   'reinitializations': str(self.tracker.reinitializations),
                   **{SKIP_KEYS[kind]: str(n) for kind, n in self.skips_by_kind.items()}}
+        if self.input_location:
+            values.update(input_location=self.input_location, sample_path='rclpy',
+                          samples_other_location=str(self.n_other_location))
         newly_skipped = self.skipped_since_report(self.n_skipped)
         if self.last is None:
             status, message = STATUS_WARN, 'no valid sample yet'
