@@ -2,8 +2,8 @@
 MAVLINK20 / MAVLINK_DIALECT settings, sends as one component and reads without blocking.
 
 `Link(url, system_id=..., component_id=...)` takes any pymavlink connection string:
-`udpout:HOST:PORT` (send to a ground station or router), `udpin:ADDR:PORT` (listen), `tcp:HOST:PORT`,
-`serial:/dev/ttyACM0:921600` or a bare device path (`/dev/ttyACM0`, with `baud`).
+`udpout:HOST:PORT` (send to a ground station or router), `udpin:ADDR:PORT` (listen),
+`tcp:HOST:PORT`, `serial:/dev/ttyACM0:921600` or a bare device path (`/dev/ttyACM0`, with `baud`).
 """
 from __future__ import annotations
 

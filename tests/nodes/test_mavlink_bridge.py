@@ -285,7 +285,8 @@ def test_autopilot_battery_messages_become_battery_state_per_id(
     assert int(values['bad_data']) >= 2
     assert (values['unknown_battery_ids'], values['invalid'], values['other_sources']) == (
         '1', '1', '1'), values
-    assert (values['sys_status_in'], values['battery_status_in']) == (str(len(tries) + 1), '5'), values
+    assert (values['sys_status_in'], values['battery_status_in']) == (
+        str(len(tries) + 1), '5'), values
     assert procs.procs['bridge'].poll() is None
 
 
@@ -295,7 +296,8 @@ def test_autopilot_battery_messages_become_battery_state_per_id(
     ({'batteries': ['/b1', '/b2'], 'battery_ids': [5, 5]}, "'battery_ids' must give distinct"),
     ({'time_remaining_statistic': 'worst'}, "'time_remaining_statistic' must be one of"),
     ({'input_url': 'udpin:127.0.0.1:0', 'input_ids': [0, 1],
-      'input_namespaces': ['/a', '/b', '/c']}, "'input_namespaces' must have one entry"),
+      'input_namespaces': ['/a', '/b', '/c']},
+     "'input_namespaces' must have one entry"),
     ({'rate_hz': 0.0}, "parameter 'rate_hz'"),
 ])
 def test_a_bad_configuration_is_one_fatal_line_and_exit_1(
