@@ -51,6 +51,9 @@ $(VENV)/.stamp-pkg: $(PKG_FILES) $(VENV)/.stamp-msgs
 	$(PY) -c 'import bhm_nodes.ros._sample_loop, bhm_nodes.core._fast_tracker' \
 	    || { echo 'error: the in-place C extensions were not built'; cat build/ext.log; exit 1; }
 	rm -rf build/lib build/bdist* bhm_nodes.egg-info
+	@# The compiled kernels (numba) into their caches, installed and in place: nodes start warm.
+	cd /tmp && $(abspath $(PY)) -m bhm_nodes.models.compile
+	$(PY) -m bhm_nodes.models.compile
 	touch $@
 
 demo: setup

@@ -58,15 +58,13 @@ def sample_loop_extension() -> Extension:
 
 
 def fast_tracker_extension() -> Extension:
-    # No ROS: the numerical core's ordinary sample (bhm_nodes/core/_fast_tracker.c). It computes
-    # what the Python float filters do: products and sums not contracted into FMAs, and x ** 2
-    # through the C library's pow as Python's float power does (gcc would make it x * x).
-    # Optional: without it, SocTracker runs every sample through its Python path.
+    # No ROS: a thread-safe holder of one tracker's state (bhm_nodes/core/_fast_tracker.c) for
+    # the compiled tracker step it calls by address, shared with the estimator's C sample loop.
+    # Optional: without it, SocTracker calls the compiled step from Python.
     return Extension(
         f'{PACKAGE}.core._fast_tracker', sources=[f'{PACKAGE}/core/_fast_tracker.c'],
         depends=[f'{PACKAGE}/core/fast_tracker_api.h'],
-        extra_compile_args=['-O2', '-Wall', '-ffp-contract=off', '-fno-builtin-pow'],
-        optional=True)
+        extra_compile_args=['-O2', '-Wall'], optional=True)
 
 
 setup(

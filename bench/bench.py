@@ -42,7 +42,7 @@ import numpy as np
 from bhm_nodes.core.battery import Battery, FilterTuning, load_battery
 from bhm_nodes.core.estimators import make_estimator
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, KIND_CURRENT
-from bhm_nodes.core.models import BatteryModel, NasaCircuitModel
+from bhm_nodes.models import BatteryModel, NasaCircuitModel
 from bhm_nodes.core.prediction import predict_unscented
 from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import Sample, SocEstimate, SocTracker, TrackerConfig

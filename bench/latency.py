@@ -82,7 +82,7 @@ _CLK_TCK = os.sysconf('SC_CLK_TCK')
 def _profiles(n_batteries: int, rate_hz: float, n_samples: int) -> list[tuple[Any, Any]]:
     """Voltage and current (ROS sign) of each battery, one value per sample, from the model."""
     from bhm_nodes.core.battery import load_battery
-    from bhm_nodes.core.models import simulate
+    from bhm_nodes.models import simulate
     from bhm_nodes.paths import packaged_battery_file
 
     battery = load_battery(packaged_battery_file())

@@ -32,7 +32,7 @@ import numpy as np
 from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.flight_plan import FlightPlan, KIND_POWER, load_flight_plan
 from bhm_nodes.core.metrics import first_crossing
-from bhm_nodes.core.models import simulate
+from bhm_nodes.models import simulate
 from bhm_nodes.core.prediction import EodDistribution
 from bhm_nodes.core.prognostics import PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig

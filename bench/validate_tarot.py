@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.core.battery import Battery, load_battery
-from bhm_nodes.core.models import TheveninModel, simulate
+from bhm_nodes.models import TheveninModel, simulate
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
 from bhm_nodes.io import Recording
 

@@ -1,7 +1,7 @@
 """Reading and writing recordings: CSV files and rosbag2 bags (MCAP or sqlite3), without ROS.
 
 A `Recording` holds time (s), voltage (V) and current (A, **discharge positive**) as arrays,
-with optional temperature and true SOC. `read_recording(path)` accepts the SPEC section 9
+with optional temperature and true SOC. `read_recording(path)` accepts the recording formats of docs/formats.md
 formats: a CSV with a header row holding at least `time_s, voltage_v, current_a`, or a bag (a
 directory, a `.mcap` or a `.db3` file) with `sensor_msgs/BatteryState` on a topic. Bag I/O uses
 `rosbags`; the bhm_msgs types are registered from the `.msg` files of `msg_schemas/`. It also

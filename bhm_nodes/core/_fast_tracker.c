@@ -1,30 +1,17 @@
-/* bhm_nodes.core._fast_tracker: the ordinary sample of SocTracker in C.
+/* bhm_nodes.core._fast_tracker: a thread-safe holder of one tracker's state for C callers.
  *
- * A battery sampled at hundreds of hertz spends almost all of its samples in one state: the
- * filter running, the sample good, no gap, no divergence. `FastTracker` does exactly that step
- * (the checks, the step's current, the moving averages of the current and of the normalized
- * innovation, the EKF or Coulomb-counting step of a Thevenin or 2RC model with a polynomial or
- * table OCV and constant or SOC-tabulated parameters) and declines, changing nothing, every
- * sample that needs more: the first one, a bad one, a gap, a divergence, a non-finite result.
- * SocTracker (bhm_nodes/core/tracker.py) then takes the sample through its Python path, which
- * remains the reference, and hands the state back. The arithmetic is that of the float filters
- * (`FloatExtendedKalmanFilter`, `FloatCoulombCounter` and the models' `FloatStateModel`
- * methods), operation for operation and in the same order; the compiler must not contract
- * products and sums nor make pow(x, 2) x * x (setup.py builds with -ffp-contract=off and
- * -fno-builtin-pow). Only `exp` may differ from numpy's in the last bit.
+ * It computes nothing itself. The ordinary sample of SocTracker is the compiled function
+ * `bhm_nodes.core.tracker_kernel.ordinary` (numba, the one implementation), whose C address
+ * the holder takes; the holder keeps the model's parameter vector, the tracker spec, the state
+ * and the last result, and a lock, so that the estimator's C sample loop (another extension,
+ * through the capsule of fast_tracker_api.h) and the Python tracker can share them:
  *
- *   core = FastTracker(filter, ocv, r0, branches, eta, capacity_c, q_density, r_v2,
- *                      current_std_a, charge_c, soc_gradient, v_low, v_high, max_gap_s,
- *                      divergence_tau_s, divergence_nis)
+ *   core = FastTracker(address, params, spec, n_states)
  *   core.load(x, p, last_t, last_v, last_i, mean_current, nis)    # active from here
  *   core.step(t, v, i) -> (soc, soc_std, x, p, v_pred, innovation, innovation_std) or None
  *   core.dump() -> (x, p, last_t, last_v, last_i, mean_current, nis)   # inactive from here
  *
- * `filter` is 'ekf' or 'cc'. `ocv` is ('polynomial', coef, dcoef) with the coefficients of the
- * voltage and of its slope in Horner order (highest power first), or ('table', soc, voltage,
- * slopes, scaled_slopes, scale). A parameter table is (breakpoints, values, slopes), a constant
- * ((), (value,), ()); `branches` holds one (r, c) pair of tables per RC branch, the states being
- * (soc, v_branch_1, ...). Other C code uses `step` through the capsule of fast_tracker_api.h.
+ * The vector layouts are those of tracker_kernel.py. `step` through the capsule needs no GIL.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -34,308 +21,54 @@
 #include "fast_tracker_api.h"
 
 #define MAXN BHM_FAST_MAX_STATES
+#define STATE_HEADER 7
+#define OUT_HEADER 5
 
-typedef struct {
-  int n;            /* breakpoints; 0 = a constant */
-  double constant;
-  double *xp, *fp, *slopes;
-} Table;
-
-typedef struct {
-  int polynomial;   /* 1: Horner coefficients; 0: a table */
-  int n_coef, n_dcoef;
-  double *coef, *dcoef;
-  int n;            /* table knots */
-  double *xp, *fp, *raw_slopes, *scaled_slopes;
-  double scale;
-} Ocv;
+typedef int (*ordinary_fn)(const double *p, int p_len, const double *spec, int spec_len,
+                           double *st, int st_len, double t, double v, double i, double soc_lo,
+                           double soc_hi, double *out, int out_len);
 
 typedef struct {
   PyObject_HEAD
   PyThread_type_lock lock;
-  int ready;        /* constructed */
-  int ekf;          /* 1 EKF, 0 Coulomb counting */
-  int n;            /* states */
-  Ocv ocv;
-  Table r0, r[MAXN - 1], c[MAXN - 1];
-  double eta, capacity_c, q[MAXN], r_v2, current_std, charge_c, g[MAXN];
-  double outer[MAXN][MAXN], scale;
-  double v_low, v_high, max_gap_s, tau_s, nis_limit;
-  /* the state while active */
+  int ready;
+  int n;
+  ordinary_fn fn;
+  double *params, *spec;
+  int n_params, n_spec;
+  double st[STATE_HEADER + MAXN + MAXN * MAXN];
+  double out[OUT_HEADER + MAXN + MAXN * MAXN];
   int active;
-  double x[MAXN], p[MAXN][MAXN];
-  double last_t, last_v, last_i, mean_current, nis;
-  unsigned long long n_steps;
   int has_last;
   bhm_fast_result last;
-  double last_result_t, last_result_v, last_result_i;   /* the sample of `last` */
-  int constructed;  /* __init__ was called (once only) */
+  double last_result_t, last_result_v, last_result_i;
 } FastTracker;
 
-/* --- tables and curves: bhm_nodes.core.ocv.interp_at / segment_slope_at ------------------- */
+static int st_len(const FastTracker *m) { return STATE_HEADER + m->n + m->n * m->n; }
+static int out_len(const FastTracker *m) { return OUT_HEADER + m->n + m->n * m->n; }
 
-static int bisect_right(const double *xp, int n, double x) {
-  int lo = 0, hi = n;
-  while (lo < hi) {
-    int mid = (lo + hi) / 2;
-    if (x < xp[mid])
-      hi = mid;
-    else
-      lo = mid + 1;
-  }
-  return lo;
-}
-
-static double interp_at(double x, const double *xp, const double *fp, const double *slopes,
-                        int n) {
-  if (x != x) return x;
-  if (x < xp[0]) return fp[0];
-  if (x > xp[n - 1]) return fp[n - 1];
-  int j = bisect_right(xp, n, x) - 1;
-  if (j == n - 1 || xp[j] == x) return fp[j];
-  double value = slopes[j] * (x - xp[j]) + fp[j];
-  if (value != value) {
-    value = slopes[j] * (x - xp[j + 1]) + fp[j + 1];
-    if (value != value && fp[j] == fp[j + 1]) value = fp[j];
-  }
-  return value;
-}
-
-static double segment_slope_at(double x, const double *xp, const double *slopes, int n) {
-  if (!(xp[0] <= x && x <= xp[n - 1])) return 0.0;
-  int j = bisect_right(xp, n, x) - 1;
-  if (j < 0) j = 0;
-  if (j > n - 2) j = n - 2;
-  return slopes[j];
-}
-
-static double table_value(const Table *t, double s) {
-  return t->n ? interp_at(s, t->xp, t->fp, t->slopes, t->n) : t->constant;
-}
-
-static double table_slope(const Table *t, double s) {
-  return t->n ? segment_slope_at(s, t->xp, t->slopes, t->n) : 0.0;
-}
-
-static double horner(const double *c, int n, double s) {
-  double acc = c[0];
-  for (int k = 1; k < n; ++k) acc = c[k] + acc * s;
-  return acc;
-}
-
-static double ocv_voltage(const Ocv *o, double soc) {
-  if (o->polynomial) {
-    double s = soc < 0.0 ? 0.0 : soc > 1.0 ? 1.0 : soc;   /* NaN passes */
-    return horner(o->coef, o->n_coef, s);
-  }
-  return interp_at(soc, o->xp, o->fp, o->raw_slopes, o->n) * o->scale;
-}
-
-static double ocv_slope(const Ocv *o, double soc) {
-  if (o->polynomial) return (0.0 <= soc && soc <= 1.0) ? horner(o->dcoef, o->n_dcoef, soc) : 0.0;
-  return segment_slope_at(soc, o->xp, o->scaled_slopes, o->n);
-}
-
-/* --- the model: TheveninModel / Rc2Model on floats ----------------------------------------- */
-
-/* `predict_floats`: the step of `x` under `i` over `dt` into `xn`, its Jacobian into `f`. */
-static void predict(const FastTracker *m, const double *x, double i, double dt, double *xn,
-                    double f[MAXN][MAXN]) {
-  const int n = m->n;
-  double s = x[0];
-  memset(f, 0, sizeof(double) * MAXN * MAXN);
-  f[0][0] = 1.0;
-  for (int b = 0; b + 1 < n; ++b) {
-    double r = table_value(&m->r[b], s), c = table_value(&m->c[b], s);
-    double dr = table_slope(&m->r[b], s), dc = table_slope(&m->c[b], s);
-    double tau = r * c;
-    double a = exp(-dt / tau);
-    double v = x[b + 1];
-    xn[b + 1] = a * v + r * (1.0 - a) * i;
-    double da = a * dt / (tau * tau) * (dr * c + r * dc);
-    f[b + 1][0] = da * (v - r * i) + dr * (1.0 - a) * i;
-    f[b + 1][b + 1] = a;
-  }
-  xn[0] = s - m->eta * i * dt / m->capacity_c;
-}
-
-static double voltage(const FastTracker *m, const double *x, double i) {
-  double s = x[0];
-  double v = ocv_voltage(&m->ocv, s);
-  for (int b = 1; b < m->n; ++b) v = v - x[b];
-  return v - table_value(&m->r0, s) * i;
-}
-
-static void output_row(const FastTracker *m, const double *x, double i, double *h) {
-  double s = x[0];
-  h[0] = ocv_slope(&m->ocv, s) - i * table_slope(&m->r0, s);
-  for (int b = 1; b < m->n; ++b) h[b] = -1.0;
-}
-
-/* `_OnFloats._process_noise_floats` with the model's constant SOC gradient. */
-static void process_noise(const FastTracker *m, double dt, double q[MAXN][MAXN]) {
-  const int n = m->n;
-  double var = 0.0;
-  int with_current = m->current_std > 0;
-  if (with_current) {
-    double sigma = m->current_std * dt / m->charge_c;
-    var = pow(sigma, 2.0);
-  }
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) {
-      double d = i == j ? m->q[i] * dt : 0.0;
-      q[i][j] = with_current ? d + m->outer[i][j] * var / m->scale : d;
-    }
-}
-
-/* --- the filters' covariance arithmetic: estimators._kernel_source ------------------------- */
-
-/* `sym((F P) F' + Q)` into `y`. */
-static void propagate(int n, double f[MAXN][MAXN], double p[MAXN][MAXN], double q[MAXN][MAXN],
-                      double y[MAXN][MAXN]) {
-  double a[MAXN][MAXN], mm[MAXN][MAXN];
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) {
-      double t = f[i][0] * p[0][j];
-      for (int k = 1; k < n; ++k) t = t + f[i][k] * p[k][j];
-      a[i][j] = t;
-    }
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) {
-      double t = a[i][0] * f[j][0];
-      for (int k = 1; k < n; ++k) t = t + a[i][k] * f[j][k];
-      mm[i][j] = t + q[i][j];
-    }
-  for (int i = 0; i < n; ++i)
-    for (int j = i; j < n; ++j) y[i][j] = y[j][i] = 0.5 * (mm[i][j] + mm[j][i]);
-}
-
-/* `predict_update`: `propagate`, then the Joseph-form update of `x` (in place) and of the
- * covariance into `z`; returns the innovation variance. */
-static double predict_update(int n, double f[MAXN][MAXN], double p[MAXN][MAXN],
-                             double q[MAXN][MAXN], double *x, const double *h, double innovation,
-                             double r, double z[MAXN][MAXN]) {
-  double y[MAXN][MAXN], ph[MAXN] = {0}, k[MAXN], e[MAXN][MAXN], b[MAXN][MAXN], c[MAXN][MAXN];
-  propagate(n, f, p, q, y);
-  for (int i = 0; i < n; ++i) {
-    double t = y[i][0] * h[0];
-    for (int j = 1; j < n; ++j) t = t + y[i][j] * h[j];
-    ph[i] = t;
-  }
-  double s = h[0] * ph[0];
-  for (int i = 1; i < n; ++i) s = s + h[i] * ph[i];
-  s = s + r;
-  for (int i = 0; i < n; ++i) k[i] = ph[i] / s;   /* 0 gives inf or NaN, as numpy's division */
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) e[i][j] = (i == j ? 1.0 : 0.0) - k[i] * h[j];
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) {
-      double t = e[i][0] * y[0][j];
-      for (int l = 1; l < n; ++l) t = t + e[i][l] * y[l][j];
-      b[i][j] = t;
-    }
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) {
-      double t = b[i][0] * e[j][0];
-      for (int l = 1; l < n; ++l) t = t + b[i][l] * e[j][l];
-      c[i][j] = t + r * (k[i] * k[j]);
-    }
-  for (int i = 0; i < n; ++i)
-    for (int j = i; j < n; ++j) z[i][j] = z[j][i] = 0.5 * (c[i][j] + c[j][i]);
-  for (int i = 0; i < n; ++i) x[i] = x[i] + k[i] * innovation;
-  return s;
-}
-
-static double quadratic(int n, const double *g, double p[MAXN][MAXN]) {
-  double t[MAXN] = {0};
-  for (int j = 0; j < n; ++j) {
-    double acc = g[0] * p[0][j];
-    for (int i = 1; i < n; ++i) acc = acc + g[i] * p[i][j];
-    t[j] = acc;
-  }
-  double out = t[0] * g[0];
-  for (int j = 1; j < n; ++j) out = out + t[j] * g[j];
-  return out;
-}
-
-/* --- the tracker's step --------------------------------------------------------------------- */
-
-static int all_finite(const double *v, int n) {
-  for (int k = 0; k < n; ++k)
-    if (!isfinite(v[k])) return 0;
-  return 1;
-}
-
-/* SocTracker.update for an ordinary sample; 0 = declined. The lock is held. */
+/* One sample with the lock held; 0 = declined (nothing changed). */
 static int step_locked(FastTracker *m, double t, double v, double i, double soc_lo,
-                       double soc_hi, bhm_fast_result *out) {
-  const int n = m->n;
+                       double soc_hi, bhm_fast_result *res) {
   if (!m->active) return 0;
-  if (!(isfinite(t) && isfinite(v) && isfinite(i))) return 0;
-  if (!(m->v_low <= v && v <= m->v_high)) return 0;
-  if (t <= m->last_t) return 0;
-  double dt = t - m->last_t;
-  if (dt > m->max_gap_s) return 0;   /* flagged in the estimate: the Python path words it */
-  double current = 0.5 * (i + m->last_i);
-  double mean_current = m->mean_current + (1.0 - exp(-dt / 30.0)) * (current - m->mean_current);
-  double x[MAXN], f[MAXN][MAXN], q[MAXN][MAXN], p[MAXN][MAXN];
-  predict(m, m->x, current, dt, x, f);
-  process_noise(m, dt, q);
-  double v_pred, innovation, innovation_std;
-  if (m->ekf) {
-    double h[MAXN];
-    double v_prior = voltage(m, x, i);
-    output_row(m, x, i, h);
-    innovation = v - v_prior;
-    double s = predict_update(n, f, m->p, q, x, h, innovation, m->r_v2, p);
-    if (x[0] < 0.0) x[0] = 0.0; else if (x[0] > 1.0) x[0] = 1.0;
-    v_pred = voltage(m, x, i);
-    innovation_std = s >= 0.0 ? sqrt(s) : NAN;
-  } else {
-    propagate(n, f, m->p, q, p);
-    if (x[0] < 0.0) x[0] = 0.0; else if (x[0] > 1.0) x[0] = 1.0;
-    v_pred = voltage(m, x, i);
-    innovation = v - v_pred;
-    innovation_std = 0.0;
-  }
-  double nis = m->nis;
-  if (innovation_std > 0) {
-    double nis_k = pow(innovation / innovation_std, 2.0);
-    nis = m->nis + (1.0 - exp(-dt / m->tau_s)) * (nis_k - m->nis);
-    if (nis > m->nis_limit) return 0;   /* diverged: re-initialized by the Python path */
-  }
-  double qd = quadratic(n, m->g, p);
-  double soc = x[0], soc_std = sqrt(0.0 > qd ? 0.0 : qd);
-  double scalars[] = {soc_std, v_pred, innovation, innovation_std, mean_current, nis};
-  if (!all_finite(x, n) || !all_finite(scalars, 6)) return 0;
-  for (int r = 0; r < n; ++r)
-    if (!all_finite(p[r], n)) return 0;
-  if (!(soc_lo <= soc && soc < soc_hi)) return 0;
-  /* commit */
-  memcpy(m->x, x, sizeof x);
-  memcpy(m->p, p, sizeof p);
-  m->last_t = t;
-  m->last_v = v;
-  m->last_i = i;
-  m->mean_current = mean_current;
-  m->nis = nis;
-  m->n_steps++;
-  bhm_fast_result *res = &m->last;
-  res->n = n;
-  res->soc = soc;
-  res->soc_std = soc_std;
-  for (int r = 0; r < n; ++r) {
-    res->x[r] = x[r];
-    for (int c = 0; c < n; ++c) res->p[r * n + c] = p[r][c];
-  }
-  res->voltage_pred_v = v_pred;
-  res->innovation_v = innovation;
-  res->innovation_std_v = innovation_std;
+  if (!m->fn(m->params, m->n_params, m->spec, m->n_spec, m->st, st_len(m), t, v, i, soc_lo,
+             soc_hi, m->out, out_len(m)))
+    return 0;
+  const int n = m->n;
+  bhm_fast_result *r = &m->last;
+  r->n = n;
+  r->soc = m->out[0];
+  r->soc_std = m->out[1];
+  r->voltage_pred_v = m->out[2];
+  r->innovation_v = m->out[3];
+  r->innovation_std_v = m->out[4];
+  memcpy(r->x, m->out + OUT_HEADER, sizeof(double) * (size_t)n);
+  memcpy(r->p, m->out + OUT_HEADER + n, sizeof(double) * (size_t)(n * n));
   m->last_result_t = t;
   m->last_result_v = v;
   m->last_result_i = i;
   m->has_last = 1;
-  if (out) *out = *res;
+  if (res) *res = *r;
   return 1;
 }
 
@@ -391,164 +124,49 @@ static int fixed_doubles(PyObject *seq, const char *what, double *out, int n) {
   return 0;
 }
 
-static int parse_table(PyObject *spec, const char *what, Table *t) {
-  PyObject *bp, *values, *slopes;
-  if (!PyArg_ParseTuple(spec, "OOO", &bp, &values, &slopes)) return -1;
-  int nb, nv, ns;
-  if (doubles(bp, what, &t->xp, &nb) || doubles(values, what, &t->fp, &nv) ||
-      doubles(slopes, what, &t->slopes, &ns))
-    return -1;
-  if (nb == 0 && nv == 1 && ns == 0) {
-    t->n = 0;
-    t->constant = t->fp[0];
-    return 0;
-  }
-  if (nb < 2 || nv != nb || ns != nb - 1) {
-    PyErr_Format(PyExc_ValueError, "%s: a table needs n >= 2 breakpoints, n values and n - 1 "
-                 "slopes (or (), (value,), ()), got %d, %d, %d", what, nb, nv, ns);
-    return -1;
-  }
-  t->n = nb;
-  return 0;
-}
-
-static int parse_ocv(PyObject *spec, Ocv *o) {
-  if (!PyTuple_Check(spec) || PyTuple_GET_SIZE(spec) < 1) {
-    PyErr_SetString(PyExc_TypeError, "ocv must be a tuple");
-    return -1;
-  }
-  const char *kind = PyUnicode_AsUTF8(PyTuple_GET_ITEM(spec, 0));
-  if (!kind) return -1;
-  if (strcmp(kind, "polynomial") == 0) {
-    PyObject *coef, *dcoef;
-    const char *ignored;
-    if (!PyArg_ParseTuple(spec, "sOO", &ignored, &coef, &dcoef)) return -1;
-    o->polynomial = 1;
-    if (doubles(coef, "ocv coefficients", &o->coef, &o->n_coef) ||
-        doubles(dcoef, "ocv slope coefficients", &o->dcoef, &o->n_dcoef))
-      return -1;
-    if (o->n_coef < 1 || o->n_dcoef < 1) {
-      PyErr_SetString(PyExc_ValueError, "ocv: empty coefficients");
-      return -1;
-    }
-    return 0;
-  }
-  if (strcmp(kind, "table") == 0) {
-    PyObject *xp, *fp, *raw, *scaled;
-    const char *ignored;
-    if (!PyArg_ParseTuple(spec, "sOOOOd", &ignored, &xp, &fp, &raw, &scaled, &o->scale))
-      return -1;
-    int nx, nf, nr, ns;
-    if (doubles(xp, "ocv soc", &o->xp, &nx) || doubles(fp, "ocv voltage", &o->fp, &nf) ||
-        doubles(raw, "ocv slopes", &o->raw_slopes, &nr) ||
-        doubles(scaled, "ocv scaled slopes", &o->scaled_slopes, &ns))
-      return -1;
-    if (nx < 2 || nf != nx || nr != nx - 1 || ns != nx - 1) {
-      PyErr_SetString(PyExc_ValueError, "ocv table: inconsistent lengths");
-      return -1;
-    }
-    o->n = nx;
-    return 0;
-  }
-  PyErr_Format(PyExc_ValueError, "ocv kind must be 'polynomial' or 'table', got %s", kind);
-  return -1;
-}
-
-static void free_table(Table *t) {
-  PyMem_Free(t->xp);
-  PyMem_Free(t->fp);
-  PyMem_Free(t->slopes);
-  t->xp = t->fp = t->slopes = NULL;
-}
-
 static int FastTracker_init(FastTracker *self, PyObject *args, PyObject *kwds) {
-  static char *kwlist[] = {"filter", "ocv", "r0", "branches", "eta", "capacity_c", "q_density",
-                           "r_v2", "current_std_a", "charge_c", "soc_gradient", "v_low",
-                           "v_high", "max_gap_s", "divergence_tau_s", "divergence_nis", NULL};
-  const char *filter;
-  PyObject *ocv, *r0, *branches, *q_density, *gradient;
-  if (self->constructed) {   /* a second call would overwrite what the first one made */
-    PyErr_SetString(PyExc_RuntimeError, "FastTracker cannot be initialized twice");
+  static char *keywords[] = {"address", "params", "spec", "n_states", NULL};
+  unsigned long long address;
+  PyObject *params, *spec;
+  int n;
+  if (self->ready) {
+    PyErr_SetString(PyExc_RuntimeError, "FastTracker is initialized once only");
     return -1;
   }
-  self->constructed = 1;
-  if (!PyArg_ParseTupleAndKeywords(args, kwds, "sOOOddOdddOddddd", kwlist, &filter, &ocv, &r0,
-                                   &branches, &self->eta, &self->capacity_c, &q_density,
-                                   &self->r_v2, &self->current_std, &self->charge_c, &gradient,
-                                   &self->v_low, &self->v_high, &self->max_gap_s, &self->tau_s,
-                                   &self->nis_limit))
+  if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOOi", keywords, &address, &params, &spec, &n))
     return -1;
-  if (strcmp(filter, "ekf") == 0)
-    self->ekf = 1;
-  else if (strcmp(filter, "cc") == 0)
-    self->ekf = 0;
-  else {
-    PyErr_Format(PyExc_ValueError, "filter must be 'ekf' or 'cc', got %s", filter);
+  if (n < 1 || n > MAXN) {
+    PyErr_Format(PyExc_ValueError, "n_states must be in 1..%d, got %d", MAXN, n);
     return -1;
   }
-  Py_ssize_t n_branches = PySequence_Size(branches);
-  if (n_branches < 0) return -1;
-  if (n_branches < 1 || n_branches > MAXN - 1) {
-    PyErr_Format(PyExc_ValueError, "1 to %d RC branches, got %zd", MAXN - 1, n_branches);
+  if (!address) {
+    PyErr_SetString(PyExc_ValueError, "address must be the C address of the tracker step");
     return -1;
   }
-  self->n = (int)n_branches + 1;
-  if (parse_ocv(ocv, &self->ocv) || parse_table(r0, "r0", &self->r0)) return -1;
-  for (Py_ssize_t b = 0; b < n_branches; ++b) {
-    PyObject *pair = PySequence_GetItem(branches, b);
-    PyObject *rt, *ct;
-    int ok = pair && PyArg_ParseTuple(pair, "OO", &rt, &ct) &&
-             !parse_table(rt, "branch r", &self->r[b]) && !parse_table(ct, "branch c", &self->c[b]);
-    Py_XDECREF(pair);
-    if (!ok) return -1;
-  }
-  if (fixed_doubles(q_density, "q_density", self->q, self->n) ||
-      fixed_doubles(gradient, "soc_gradient", self->g, self->n))
-    return -1;
-  double sum = 0.0;
-  for (int i = 0; i < self->n; ++i) {
-    sum = sum + self->g[i] * self->g[i];
-    for (int j = 0; j < self->n; ++j) self->outer[i][j] = self->g[i] * self->g[j];
-  }
-  self->scale = pow(1e-300 > sum ? 1e-300 : sum, 2.0);   /* Python's max(sum, 1e-300) */
-  if (!(self->capacity_c > 0 && self->charge_c > 0 && self->tau_s > 0)) {
-    PyErr_SetString(PyExc_ValueError, "capacity_c, charge_c and divergence_tau_s must be > 0");
+  if (doubles(params, "params", &self->params, &self->n_params)) return -1;
+  if (doubles(spec, "spec", &self->spec, &self->n_spec)) return -1;
+  self->fn = (ordinary_fn)(uintptr_t)address;
+  self->n = n;
+  self->lock = PyThread_allocate_lock();
+  if (!self->lock) {
+    PyErr_NoMemory();
     return -1;
   }
   self->ready = 1;
   return 0;
 }
 
-static PyObject *FastTracker_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
-  FastTracker *self = (FastTracker *)PyType_GenericNew(type, args, kwds);
-  if (!self) return NULL;
-  self->lock = PyThread_allocate_lock();
-  if (!self->lock) {
-    Py_DECREF(self);
-    return PyErr_NoMemory();
-  }
-  return (PyObject *)self;
-}
-
 static void FastTracker_dealloc(FastTracker *self) {
   if (self->lock) PyThread_free_lock(self->lock);
-  PyMem_Free(self->ocv.coef);
-  PyMem_Free(self->ocv.dcoef);
-  PyMem_Free(self->ocv.xp);
-  PyMem_Free(self->ocv.fp);
-  PyMem_Free(self->ocv.raw_slopes);
-  PyMem_Free(self->ocv.scaled_slopes);
-  free_table(&self->r0);
-  for (int b = 0; b < MAXN - 1; ++b) {
-    free_table(&self->r[b]);
-    free_table(&self->c[b]);
-  }
+  PyMem_Free(self->params);
+  PyMem_Free(self->spec);
   Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
 static int check_ready(FastTracker *self) {
-  if (!self->ready) PyErr_SetString(PyExc_RuntimeError, "FastTracker is not initialized");
-  return self->ready ? 0 : -1;
+  if (self->ready) return 0;
+  PyErr_SetString(PyExc_RuntimeError, "FastTracker is not initialized");
+  return -1;
 }
 
 static PyObject *floats_tuple(const double *v, int n) {
@@ -565,7 +183,6 @@ static PyObject *floats_tuple(const double *v, int n) {
   return t;
 }
 
-/* The covariance (row-major) as a tuple of row tuples. */
 static PyObject *rows_tuple(const double *p, int n) {
   PyObject *t = PyTuple_New(n);
   if (!t) return NULL;
@@ -606,25 +223,27 @@ static PyObject *FastTracker_load(FastTracker *self, PyObject *args) {
                                              &last_i, &mean_current, &nis))
     return NULL;
   const int n = self->n;
-  double x[MAXN], p[MAXN][MAXN];
+  double x[MAXN], p[MAXN * MAXN];
   if (fixed_doubles(xs, "x", x, n)) return NULL;
   Py_ssize_t rows = PySequence_Size(ps);
   if (rows < 0) return NULL;
   if (rows != n) return PyErr_Format(PyExc_ValueError, "p: expected %d rows, got %zd", n, rows);
   for (int r = 0; r < n; ++r) {
     PyObject *row = PySequence_GetItem(ps, r);
-    int bad = !row || fixed_doubles(row, "p row", p[r], n);
+    int bad = !row || fixed_doubles(row, "p row", p + r * n, n);
     Py_XDECREF(row);
     if (bad) return NULL;
   }
   PyThread_acquire_lock(self->lock, WAIT_LOCK);
-  memcpy(self->x, x, sizeof x);
-  memcpy(self->p, p, sizeof p);
-  self->last_t = last_t;
-  self->last_v = last_v;
-  self->last_i = last_i;
-  self->mean_current = mean_current;
-  self->nis = nis;
+  double *st = self->st;
+  st[0] = 1.0;
+  st[1] = last_t;
+  st[2] = last_v;
+  st[3] = last_i;
+  st[4] = mean_current;
+  st[5] = nis;
+  memcpy(st + STATE_HEADER, x, sizeof(double) * (size_t)n);
+  memcpy(st + STATE_HEADER + n, p, sizeof(double) * (size_t)(n * n));
   self->active = 1;
   PyThread_release_lock(self->lock);
   Py_RETURN_NONE;
@@ -632,27 +251,19 @@ static PyObject *FastTracker_load(FastTracker *self, PyObject *args) {
 
 static PyObject *FastTracker_dump(FastTracker *self, PyObject *Py_UNUSED(ignored)) {
   if (check_ready(self)) return NULL;
-  double x[MAXN], p[MAXN * MAXN], last_t, last_v, last_i, mean_current, nis;
+  double st[STATE_HEADER + MAXN + MAXN * MAXN];
   const int n = self->n;
   PyThread_acquire_lock(self->lock, WAIT_LOCK);
   self->active = 0;
-  for (int r = 0; r < n; ++r) {
-    x[r] = self->x[r];
-    for (int c = 0; c < n; ++c) p[r * n + c] = self->p[r][c];
-  }
-  last_t = self->last_t;
-  last_v = self->last_v;
-  last_i = self->last_i;
-  mean_current = self->mean_current;
-  nis = self->nis;
+  memcpy(st, self->st, sizeof st);
   PyThread_release_lock(self->lock);
-  PyObject *xt = floats_tuple(x, n);
-  PyObject *pt = xt ? rows_tuple(p, n) : NULL;
+  PyObject *xt = floats_tuple(st + STATE_HEADER, n);
+  PyObject *pt = xt ? rows_tuple(st + STATE_HEADER + n, n) : NULL;
   if (!pt) {
     Py_XDECREF(xt);
     return NULL;
   }
-  return Py_BuildValue("(NNddddd)", xt, pt, last_t, last_v, last_i, mean_current, nis);
+  return Py_BuildValue("(NNddddd)", xt, pt, st[1], st[2], st[3], st[4], st[5]);
 }
 
 static PyObject *FastTracker_last(FastTracker *self, PyObject *Py_UNUSED(ignored)) {
@@ -678,7 +289,7 @@ static PyObject *FastTracker_get_active(FastTracker *self, void *Py_UNUSED(closu
 }
 
 static PyObject *FastTracker_get_n_steps(FastTracker *self, void *Py_UNUSED(closure)) {
-  return PyLong_FromUnsignedLongLong(self->n_steps);
+  return PyLong_FromUnsignedLongLong((unsigned long long)self->st[6]);
 }
 
 static PyObject *FastTracker_get_n_states(FastTracker *self, void *Py_UNUSED(closure)) {
@@ -709,10 +320,10 @@ static PyGetSetDef FastTracker_getset[] = {
 static PyTypeObject FastTrackerType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "bhm_nodes.core._fast_tracker.FastTracker",
-    .tp_doc = PyDoc_STR("SocTracker's ordinary sample in C (see the module)."),
+    .tp_doc = PyDoc_STR("One tracker's state for C callers of the compiled tracker step."),
     .tp_basicsize = sizeof(FastTracker),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_new = FastTracker_new,
+    .tp_new = PyType_GenericNew,
     .tp_init = (initproc)FastTracker_init,
     .tp_dealloc = (destructor)FastTracker_dealloc,
     .tp_methods = FastTracker_methods,
@@ -722,7 +333,8 @@ static PyTypeObject FastTrackerType = {
 static bhm_fast_api api = {BHM_FAST_API_VERSION, &FastTrackerType, api_step};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_fast_tracker",
-                                    "SocTracker's ordinary sample in C.", -1, NULL};
+                                    "A tracker's state for C callers of the compiled step.", -1,
+                                    NULL};
 
 PyMODINIT_FUNC PyInit__fast_tracker(void) {
   if (PyType_Ready(&FastTrackerType) < 0) return NULL;

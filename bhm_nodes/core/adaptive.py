@@ -11,13 +11,14 @@ resistance change from an SOC offset, and the filter's covariance says so).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bhm_nodes.core.battery import FilterTuning
-from bhm_nodes.core.models import BatteryModel
+from bhm_nodes.models import kernels
+from bhm_nodes.models.base import CompiledModel
 
 FloatArray = NDArray[np.float64]
 
@@ -25,15 +26,24 @@ SCALE_LIMITS = (0.2, 5.0)
 
 
 @dataclass(frozen=True)
-class ResistanceAugmentedModel:
-    """`base` with an extra last state `r0_scale` multiplying its ohmic resistance."""
+class ResistanceAugmentedModel(CompiledModel):
+    """`base` with an extra last state `r0_scale` multiplying its ohmic resistance.
 
-    base: BatteryModel
+    Compiled as the base model is (`bhm_nodes.models.kernels`, the augmented kind): the base
+    step with the factor held (a random walk: its noise is the filter's), the voltage
+    `e(x) - s r(x) i`, the factor kept within `SCALE_LIMITS`.
+    """
+
+    base: CompiledModel
+    _params: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if self.base.n_states < 1:
-            msg = f'base model must have states, got {self.base.n_states}'
-            raise ValueError(msg)
+        base_params = getattr(self.base, 'params', None)
+        if base_params is None or base_params[0] == kernels.KIND_AUGMENTED:
+            msg = f'the base model must be a compiled model, not augmented, got {self.base!r}'
+            raise TypeError(msg)
+        self._set_params(np.concatenate(
+            [[kernels.KIND_AUGMENTED, *SCALE_LIMITS, 0.0], base_params]))
 
     @property
     def name(self) -> str:
@@ -48,82 +58,12 @@ class ResistanceAugmentedModel:
     @property
     def capacity_ah(self) -> float:
         """The base model's capacity."""
-        return self.base.capacity_ah
-
-    @property
-    def n_states(self) -> int:
-        """One more than the base model."""
-        return self.base.n_states + 1
-
-    def _split(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        x = np.asarray(x, dtype=float)
-        return x[..., :-1], x[..., -1]
+        return self.base.capacity_ah   # type: ignore[attr-defined,no-any-return]
 
     def initial_state(self, soc: ArrayLike) -> FloatArray:
         """The base rested state with the resistance factor at 1."""
-        xb = self.base.initial_state(soc)
+        xb = self.base.initial_state(soc)   # type: ignore[attr-defined]
         return np.concatenate([xb, np.ones(xb.shape[:-1] + (1,))], axis=-1)
-
-    def step(self, x: FloatArray, current_a: ArrayLike, dt_s: ArrayLike) -> FloatArray:
-        """The base step; the factor is a random walk (its noise is the filter's)."""
-        xb, s = self._split(x)
-        nb = self.base.step(xb, current_a, dt_s)
-        s = np.broadcast_to(s, nb.shape[:-1])
-        return np.concatenate([nb, s[..., None]], axis=-1)
-
-    def source_and_resistance(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """`(e, s * r)` of the base model."""
-        xb, s = self._split(x)
-        e, r = self.base.source_and_resistance(xb)
-        return e, s * r
-
-    def voltage(self, x: FloatArray, current_a: ArrayLike) -> FloatArray:
-        """`e(x) - s * r(x) * i`."""
-        e, r = self.source_and_resistance(x)
-        return e - r * np.asarray(current_a, dtype=float)
-
-    def soc(self, x: FloatArray) -> FloatArray:
-        """The base model's SOC."""
-        return self.base.soc(self._split(x)[0])
-
-    def soc_gradient(self, x: FloatArray) -> FloatArray:
-        """The base gradient, 0 for the factor."""
-        xb, _ = self._split(x)
-        g = self.base.soc_gradient(xb)
-        return np.concatenate([g, np.zeros(g.shape[:-1] + (1,))], axis=-1)
-
-    def clamp(self, x: FloatArray) -> FloatArray:
-        """The base clamp, and the factor kept within `SCALE_LIMITS`."""
-        xb, s = self._split(x)
-        return np.concatenate([self.base.clamp(xb), np.clip(s, *SCALE_LIMITS)[..., None]],
-                              axis=-1)
-
-    def state_jacobian(self, x: FloatArray, current_a: ArrayLike, dt_s: ArrayLike) -> FloatArray:
-        """Block diagonal: the base Jacobian and 1."""
-        xb, _ = self._split(x)
-        fb = self.base.state_jacobian(xb, current_a, dt_s)
-        n = self.n_states
-        f = np.zeros(fb.shape[:-2] + (n, n))
-        f[..., :-1, :-1] = fb
-        f[..., -1, -1] = 1.0
-        return f
-
-    def output_jacobian(self, x: FloatArray, current_a: ArrayLike) -> FloatArray:
-        """The base row with its ohmic part scaled, and `-r * i` for the factor.
-
-        The base output Jacobian of `e - r i` is `de/dx - i dr/dx`; with the factor it is
-        `de/dx - s i dr/dx`, recovered from the base row and a second base evaluation at zero
-        current (`de/dx`).
-        """
-        xb, s = self._split(x)
-        i = np.asarray(current_a, dtype=float)
-        h_i = self.base.output_jacobian(xb, i)
-        h_0 = self.base.output_jacobian(xb, np.zeros_like(i))
-        h = h_0 + s[..., None] * (h_i - h_0)
-        _, r = self.base.source_and_resistance(xb)
-        dv_ds = -r * i
-        return np.concatenate([h, np.asarray(dv_ds)[..., None] * np.ones(h.shape[:-1] + (1,))],
-                              axis=-1)
 
 
 def augmented_tuning(tuning: FilterTuning, *, scale_std: float = 0.2,

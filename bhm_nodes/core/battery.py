@@ -2,7 +2,7 @@
 
 A battery file is what `bhm-identify` writes and what the estimator and prognoser read. Every
 section and key is validated here, so a missing key or an impossible value is reported with the
-file's name and the key's path before any node starts. The cell-to-pack scaling of SPEC section 1
+file's name and the key's path before any node starts. The cell-to-pack scaling (docs/equations.md, Conventions)
 is applied here when a section says `level: cell`: `V x Ns`, `R x Ns/Np`, `C x Np/Ns`,
 capacity `x Np`.
 
@@ -43,8 +43,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from bhm_nodes.core.models import BatteryModel, NasaCircuitModel, Rc2Model, TheveninModel
-from bhm_nodes.core.ocv import OcvCurve, PolynomialOcv, TableOcv
+from bhm_nodes.models import BatteryModel, NasaCircuitModel, Rc2Model, TheveninModel
+from bhm_nodes.models.ocv import OcvCurve, PolynomialOcv, TableOcv
 
 
 MODEL_TYPES = ('thevenin', 'rc2', 'nasa_circuit')
@@ -242,7 +242,7 @@ def _rc2(section: dict[str, Any], ocv: OcvCurve, r_scale: float, capacity_ah: fl
                     coulombic_efficiency=efficiency, **tables)
 
 
-# Keys of a nasa_circuit model and how each scales from a cell to the pack (SPEC section 1):
+# Keys of a nasa_circuit model and how each scales from a cell to the pack (docs/equations.md, Conventions):
 # charges x Np (capacity), capacitances x Np/Ns, resistances x Ns/Np, exponents unchanged
 # (they act on SOC, which is the same for a cell and the pack).
 _NASA_KEYS = {

@@ -1,4 +1,4 @@
-"""Online identification of the Thevenin 1RC parameters by forgetting-factor RLS (SPEC 3.2).
+"""Online identification of the Thevenin 1RC parameters by forgetting-factor RLS (docs/equations.md, FFRLS).
 
 The 1RC circuit seen from `y = OCV(soc) - v` (discharge-positive current `i`) is the ARX model
 `y_k = a1*y_{k-1} + a2*i_k + a3*i_{k-1}`, regressor `phi_k = [y_{k-1}, i_k, i_{k-1}]`. `Ffrls`
@@ -7,7 +7,7 @@ tracks `theta = [a1, a2, a3]` with the RLS update of paper 000 eqs 6-9 and maps 
 
 Two discretizations map `theta` to the circuit, both for a nominal sample time `T`:
 
-* `'bilinear'`: SPEC 3.2's corrected Tustin formulas (paper 000 eqs 10-11 have typos). They
+* `'bilinear'`: the corrected Tustin formulas (paper 000 eqs 10-11 have typos). They
   assume the current is linear between samples, so on data where the current is held constant
   over each interval they are biased: `R0` by `+Rp*tanh(T/(2*tau))` (first order in `T/tau`),
   `tau` by a factor `(T/(2*tau))*coth(T/(2*tau))`; `R0 + Rp` is exact.
@@ -79,7 +79,7 @@ def arx_coefficients(r0_ohm: float, rp_ohm: float, cp_f: float, dt_s: float, *,
         Sample time.
     discretization
         `'zoh'`: exact for a current held constant over `(t_{k-1}, t_k]`;
-        `'bilinear'`: Tustin, SPEC 3.2.
+        `'bilinear'`: Tustin.
 
     Returns
     -------
@@ -175,7 +175,7 @@ class FfrlsConfig:
         Sane range of the time constant; estimates outside are rejected.
     discretization
         `'zoh'` (default, exact for the project's sample convention) or `'bilinear'`
-        (SPEC 3.2's Tustin formulas); see the module docstring.
+        (the corrected Tustin formulas); see the module docstring.
     """
 
     sample_time_s: float
@@ -275,7 +275,7 @@ class FfrlsResult:
 
 
 class Ffrls:
-    """Forgetting-factor RLS identifier of the Thevenin 1RC parameters (SPEC 3.2).
+    """Forgetting-factor RLS identifier of the Thevenin 1RC parameters (docs/equations.md, FFRLS).
 
     Call `update` once per sample. Update, with `phi = [y_{k-1}, i_k, i_{k-1}]`:
     `K = P phi/(lambda + phi' P phi)`, `theta += K (y_k - phi' theta)`,

@@ -1,9 +1,9 @@
-"""Flight plans: the future load of a battery, leg by leg (SPEC sections 5, 6 and 9).
+"""Flight plans: the future load of a battery, leg by leg (format: docs/formats.md; energy model: docs/equations.md).
 
 A flight plan is a list of legs from t = 0, the first sample of the flight. Each leg holds a
 constant load for `duration_s`: a **power** in W or a **current** in A at the terminals of the
 battery the plan is for (pack level, discharge positive). A leg may instead be given by the
-drone energy model of SPEC 6, and is then turned into a power leg when the plan is loaded.
+drone energy model below, and is then turned into a power leg when the plan is loaded.
 
 Mixed plans: legs keep their own kind. A predictor solves a power leg for the current at every
 step (`i = P/v`, the current rises as the voltage sags, as a multirotor's does) and applies a
@@ -13,7 +13,7 @@ After the last leg (`after_last_leg`): `repeat` keeps the last leg's load until 
 (paper 002: "the load predicted for phase 4 is assumed to continue until EOD"); `rest` draws
 nothing (a current leg of 0 A), so a prediction may reach no EOD.
 
-Drone energy model (SPEC 6, paper 000 section 2.1). Masses in kg, `g = 9.80665 m/s^2`,
+Drone energy model (paper 000 section 2.1; docs/equations.md). Masses in kg, `g = 9.80665 m/s^2`,
 `m = m_v + m_p` (vehicle plus payload):
 
 - Cruise, eq 1 as printed, in paper 000's own units (speed in **km/h**, power in **kW**):
@@ -29,12 +29,11 @@ Drone energy model (SPEC 6, paper 000 section 2.1). Masses in kg, `g = 9.80665 m
   ground speed to `v (1 - HWF)` and leaves the power at airspeed `v` unchanged. A distance leg
   takes its duration from this ground speed.
 - Cost per km, eq 3: `C_elec/Char_eff (m/(370 eta r) + P_elec/v)` $/km with `C_elec`
-  0.12 $/kWh and `Char_eff` 0.8. The paper prints `m/(370/r)` (SPEC 6 reads `370 r`) without
-  eta; eta is put back so that eq 3 is eq 2's energy per km (HWF = 0) times the price, as
-  SPEC 6 says.
+  0.12 $/kWh and `Char_eff` 0.8. The paper prints `m/(370/r)` (read here as `370 r`) without
+  eta; eta is put back so that eq 3 is eq 2's energy per km (HWF = 0) times the price.
 - Hover, momentum theory (SI units): `P = (m g)^1.5 / sqrt(2 rho A) / eta + P_elec`, rotor disk
   area `A = n_rotors pi D^2 / 4` (no overlap correction), air density `rho` (1.225 kg/m^3 at sea
-  level). SPEC 6 prints it without `P_elec`: the electronics draw it in every leg, so it is added
+  level). Momentum theory gives it without `P_elec`: the electronics draw it in every leg, so it is added
   here as in eq 1.
 - Climb at `V_c` m/s, momentum theory of axial climb: `P = T (V_c/2 + sqrt(V_c^2/4 + v_h^2))
   / eta + P_elec` with `T = m g` and the induced hover velocity `v_h = sqrt(T / (2 rho A))`
@@ -79,11 +78,11 @@ def _finite(value: float) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-# --- The drone energy model (SPEC 6) ------------------------------------------------------------
+# --- The drone energy model (docs/equations.md) ------------------------------------------------------------
 
 @dataclass(frozen=True)
 class Vehicle:
-    """A drone for the energy model of SPEC 6; every value in SI units unless named otherwise.
+    """A drone for the energy model (docs/equations.md); every value in SI units unless named otherwise.
 
     `mass_kg` is the vehicle without payload (paper 000's `m_v`); `lift_to_drag` is `r`,
     `efficiency` is `eta` (electrical to useful power: motors, propellers, ESCs), `electronics_w`

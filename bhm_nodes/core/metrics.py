@@ -1,4 +1,4 @@
-"""Accuracy metrics of SOC estimates and EOD predictions (paper 001 eqs 2.5-2.6, SPEC 5 and 9)."""
+"""Accuracy metrics of SOC estimates and EOD predictions (paper 001 eqs 2.5-2.6, docs/equations.md)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""End-of-discharge (EOD) and RUL prediction over a state estimate and a future load (SPEC 5).
+"""End-of-discharge (EOD) and RUL prediction over a state estimate and a future load (docs/equations.md, EOD prediction).
 
 Paper 002 (section 4.3, after Daigle et al. 2012): the state estimate `(x, P)` of any model on the
 common interface is represented by its 2n+1 sigma points, the future load by the sigma points of
@@ -44,22 +44,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from bhm_nodes.core.estimators import guarded_cholesky, merwe_weights
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, KIND_CURRENT, KIND_POWER
-from bhm_nodes.core.models import BatteryModel
+from bhm_nodes.models import BatteryModel
+from bhm_nodes.models.eod import run_to_eod
 
 FloatArray = NDArray[np.float64]
 
 BOUNDS = ('std', 'quantile', 'sigma')
 LOAD_SIGMA = ('shared', 'per_leg')
 CRITERIA = ('none', 'voltage', 'soc')   # index = the code used inside the simulation loop
-_NONE, _VOLTAGE, _SOC = 0, 1, 2
-
-# Adaptive steps (opt-in with `max_dt_s`): a step is at most this fraction of the time the
-# fastest row would take to reach EOD at its present rate, and moves the voltage by at most
-# `_ADAPTIVE_DV_V`; at a leg change the step falls back to `dt_s` (the RC transients).
-_ADAPTIVE_FRACTION = 0.2
-_ADAPTIVE_DV_V = 0.05
-
-
 # --- Sigma points ------------------------------------------------------------------------------
 
 def uniform_sigma_points(low: float, high: float, *,
@@ -69,7 +61,7 @@ def uniform_sigma_points(low: float, high: float, *,
     The symmetric unscented transform of a scalar of standard deviation `sigma` puts its points
     at `mean +/- sqrt(1 + kappa) sigma` with weights `kappa/(1 + kappa)` and `1/(2(1 + kappa))`.
     For a uniform, `sigma = (high - low)/sqrt(12)`, so kappa = 2 gives the two endpoints with
-    weight 1/6 each and the mean with 2/3 (paper 002; SPEC 5).
+    weight 1/6 each and the mean with 2/3 (paper 002).
     """
     if not (math.isfinite(low) and math.isfinite(high) and high >= low):
         msg = f'need finite low <= high, got low={low!r}, high={high!r}'
@@ -190,66 +182,6 @@ class EodSimulation:
         return np.isfinite(self.time_to_eod_s)
 
 
-def _power_current(e: FloatArray, r: FloatArray | float,
-                   power_w: FloatArray) -> FloatArray:
-    """`models.current_for_power` on an `(e, r)` already computed: NaN where P is undeliverable.
-
-    The smaller root of `(e - r i) i = P`, written `2P / (e + sqrt(e^2 - 4 r P))` to stay exact
-    as `r -> 0`. (No `np.errstate` here: entering it costs more than the arithmetic.)
-    """
-    disc = e * e - 4.0 * r * power_w
-    ok = (disc >= 0.0) & (e > 0.0)
-    denominator = np.where(ok, e + np.sqrt(np.where(ok, disc, 0.0)), 1.0)
-    return np.where(ok, 2.0 * power_w / denominator, np.nan)
-
-
-def _stepper(model: BatteryModel) -> Callable[..., tuple[FloatArray, FloatArray,
-                                                          FloatArray | float, FloatArray]]:
-    """The model's `step_and_observe` (`models.SteppingModel`), or the three calls it fuses."""
-    fused = getattr(model, 'step_and_observe', None)
-    if fused is not None:
-        return fused  # type: ignore[no-any-return]
-
-    def step_and_observe(x: FloatArray, current_a: FloatArray, dt_s: float, *,
-                         source_v: FloatArray | None = None, soc: FloatArray | None = None
-                         ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
-        x_next = model.step(x, current_a, dt_s)
-        e, r = model.source_and_resistance(x_next)
-        return x_next, e, r, model.soc(x_next)
-    return step_and_observe
-
-
-def _runner(model: BatteryModel) -> Callable[..., tuple[FloatArray, FloatArray,
-                                                         FloatArray | float, FloatArray]]:
-    """The model's `simulate_steps` (`models.SteppingModel`), or `step_and_observe` in a loop."""
-    fused = getattr(model, 'simulate_steps', None)
-    if fused is not None:
-        return fused  # type: ignore[no-any-return]
-    step_and_observe = _stepper(model)
-
-    def simulate_steps(x: FloatArray, current_a: FloatArray, dt_s: float, n_steps: int, *,
-                       source_v: FloatArray | None = None, soc: FloatArray | None = None
-                       ) -> tuple[FloatArray, FloatArray, FloatArray | float, FloatArray]:
-        es, socs = np.empty((n_steps, x.shape[0])), np.empty((n_steps, x.shape[0]))
-        rs: list[FloatArray | float] = []
-        for k in range(n_steps):
-            x, source_v, r, soc = step_and_observe(x, current_a, dt_s, source_v=source_v,
-                                                   soc=soc)
-            es[k], socs[k] = source_v, soc
-            rs.append(r)
-        if all(type(r) is float and r == rs[0] for r in rs):
-            return x, es, rs[0], socs
-        return x, es, np.array([np.broadcast_to(r, x.shape[:1]) for r in rs]), socs
-    return simulate_steps
-
-
-def _margin(e: FloatArray, r: FloatArray | float, current: FloatArray,
-            v_eod_v: float) -> FloatArray:
-    """Terminal voltage minus the cut-off; -inf where the current is NaN (collapsed)."""
-    margin = e - r * current - v_eod_v          # NaN propagates silently (no warning)
-    return np.where(np.isnan(current), -np.inf, margin)
-
-
 def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *,
                          multipliers: ArrayLike | None = None, v_eod_v: float,
                          soc_floor: float = 0.0, dt_s: float = 1.0, horizon_s: float = 3600.0,
@@ -306,186 +238,24 @@ def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *
     if max_dt_s is not None and not (math.isfinite(max_dt_s) and max_dt_s >= dt_s):
         msg = f'max_dt_s must be None or a number >= dt_s ({dt_s}), got {max_dt_s!r}'
         raise ValueError(msg)
-    adaptive = max_dt_s is not None and max_dt_s > dt_s
-
+    params = getattr(model, 'params', None)
+    if params is None:
+        msg = f'the model {model.name!r} is not compiled (it has no params)'
+        raise TypeError(msg)
+    time_to_eod = np.empty(m)
+    code = np.empty(m, dtype=np.int64)
     n_legs = len(plan.legs)
-    ends = plan.ends_s
-    values = plan.values
-    is_power = plan.is_power
-    repeat = plan.after_last_leg == 'repeat'
-    last_col = mult.shape[1] - 1
-
-    def leg_end(j: int) -> float:
-        if j >= n_legs or (repeat and j == n_legs - 1):
-            return math.inf
-        return float(ends[j])
-
-    def leg_load(j: int, mult_rows: FloatArray) -> tuple[bool, FloatArray]:
-        if j >= n_legs:                      # after the plan with 'rest'
-            return False, np.zeros(mult_rows.shape[0])
-        return bool(is_power[j]), values[j] * mult_rows[:, min(j, last_col)]
-
-    time_to_eod = np.full(m, np.inf)
-    code = np.zeros(m, dtype=np.int8)
-
-    j = 0
-    end_j = leg_end(0)
-    power, load = leg_load(0, mult)
-    step_and_observe = _stepper(model)
-    e, r = model.source_and_resistance(x)
-    i = _power_current(e, r, load) if power else load
-    dv = _margin(e, r, i, v_eod_v)
-    soc = model.soc(x)
-    ds = soc - soc_floor
-    done = (dv <= 0) | (ds <= 0)
-    time_to_eod[done] = 0.0
-    code[done] = np.where(dv[done] <= 0, _VOLTAGE, _SOC)
-    keep = ~done
-    rows = np.flatnonzero(keep)
-    xa, ia, dva, dsa, mult_a, load = x[keep], i[keep], dv[keep], ds[keep], mult[keep], load[keep]
-    # The source and SOC of the rows' states, for a model whose step needs them.
-    ea, soca = e[keep], soc[keep]
-
-    t = 0.0
-    n_steps = 0
-    h_next = dt_s
-    simulate_steps = _runner(model)
-    run_rows = getattr(model, 'run_to_bound', None)
-    while rows.size and t < horizon_s:
-        # Inside a current leg with fixed steps: a run of steps in one call, the EOD searched
-        # for afterwards (rows that end in it are simulated to its end and then dropped).
-        n_run = 0 if adaptive or power else _steps_inside(t, dt_s, min(end_j, horizon_s))
-        if n_run >= _MIN_RUN and run_rows is not None and rows.size <= _ROW_RUN_LIMIT:
-            # Few rows: each runs on floats in the model until its EOD or the run's end.
-            runs = [run_rows(row, i_a, dt_s, n_run, v_eod_v=v_eod_v, soc_floor=soc_floor,
-                             source_v=e_a, soc=s_a, dv=dv_a, ds=ds_a)
-                    for row, i_a, e_a, s_a, dv_a, ds_a in zip(
-                        xa.tolist(), ia.tolist(), ea.tolist(), soca.tolist(), dva.tolist(),
-                        dsa.tolist())]
-            n_run_rows, _, ea, soca, dv0, dva, ds0, dsa = (
-                np.array(v, dtype=float) for v in zip(*runs))
-            ended = (dva <= 0) | (dsa <= 0)
-            if ended.any():
-                fv, fs = _crossing_fractions(dv0[ended], dva[ended], ds0[ended], dsa[ended])
-                time_to_eod[rows[ended]] = t + (n_run_rows[ended] - 1 + np.minimum(fv, fs)) * dt_s
-                code[rows[ended]] = np.where(fs < fv, _SOC, _VOLTAGE)
-                keep = ~ended
-                rows, ia, ea, soca, dva, dsa = (v[keep] for v in (rows, ia, ea, soca, dva, dsa))
-                mult_a, load = mult_a[keep], load[keep]
-            xa = np.array([r.x for r, e in zip(runs, ended) if not e],
-                          dtype=float).reshape(rows.size, x.shape[1])
-            t += n_run * dt_s
-            n_steps += n_run if rows.size else int(n_run_rows.max())
-            continue
-        if n_run >= _MIN_RUN:
-            n_run = min(n_run, _MAX_RUN)
-            x1, e_run, r_run, soc_run = simulate_steps(xa, ia, dt_s, n_run, source_v=ea,
-                                                       soc=soca)
-            dv_run = (e_run - v_eod_v if type(r_run) is float and r_run == 0.0
-                      else e_run - r_run * ia - v_eod_v)
-            ds_run = soc_run - soc_floor
-            hit = (dv_run <= 0) | (ds_run <= 0)
-            ended = hit.any(axis=0)
-            if ended.any():
-                cols = np.flatnonzero(ended)
-                k = hit.argmax(axis=0)[cols]
-                before = np.maximum(k - 1, 0)
-                dv0 = np.where(k > 0, dv_run[before, cols], dva[cols])
-                ds0 = np.where(k > 0, ds_run[before, cols], dsa[cols])
-                fv, fs = _crossing_fractions(dv0, dv_run[k, cols], ds0, ds_run[k, cols])
-                idx = rows[cols]
-                time_to_eod[idx] = t + (k + np.minimum(fv, fs)) * dt_s
-                code[idx] = np.where(fs < fv, _SOC, _VOLTAGE)
-                keep = ~ended
-                rows, x1, ia = rows[keep], x1[keep], ia[keep]
-                mult_a, load = mult_a[keep], load[keep]
-                # The steps taken: all of the run unless its last rows ended in it.
-                n_done = n_run if rows.size else int(k.max()) + 1
-            else:
-                keep, n_done = slice(None), n_run
-            xa, dva, dsa = x1, dv_run[-1][keep], ds_run[-1][keep]
-            ea, soca = e_run[-1][keep], soc_run[-1][keep]
-            t += n_run * dt_s
-            n_steps += n_done
-            continue
-        h = min(h_next, end_j - t, horizon_s - t)
-        t1 = end_j if h == end_j - t else t + h
-        x1, e, r, soc1 = step_and_observe(xa, ia, h, source_v=ea, soc=soca)
-        ds1 = soc1 - soc_floor
-        # End of the step, same (finite) current; `r * ia` is exactly 0 for a float r = 0.
-        dv_cont = (e - v_eod_v if type(r) is float and r == 0.0
-                   else e - r * ia - v_eod_v)
-        changed = False
-        while t1 >= end_j - 1e-9 * max(1.0, abs(end_j)):
-            t1 = end_j
-            j += 1
-            end_j = leg_end(j)
-            changed = True
-        if changed:
-            power, load = leg_load(j, mult_a)
-        i1 = _power_current(e, r, load) if power else load
-        dv1 = _margin(e, r, i1, v_eod_v) if (power or changed) else dv_cont
-        in_step = (dv_cont <= 0) | (ds1 <= 0)
-        ended = in_step | (dv1 <= 0) if dv1 is not dv_cont else in_step
-        if ended.any():
-            fv, fs = _crossing_fractions(dva, dv_cont, dsa, ds1)
-            idx = rows[ended]
-            time_to_eod[idx] = np.where(in_step, t + np.minimum(fv, fs) * (t1 - t), t1)[ended]
-            code[idx] = np.where(in_step & (fs < fv), _SOC, _VOLTAGE)[ended]
-            keep = ~ended
-            rows = rows[keep]
-            x1, i1, dv1, ds1 = x1[keep], i1[keep], dv1[keep], ds1[keep]
-            dv_cont, dva, dsa = dv_cont[keep], dva[keep], dsa[keep]
-            mult_a, load = mult_a[keep], load[keep]
-            e, soc1 = e[keep], soc1[keep]
-        if adaptive and rows.size:
-            h_next = dt_s if changed else _adaptive_step(dva, dv_cont, dv1, dsa, ds1, t1 - t,
-                                                         dt_s, float(max_dt_s))
-        xa, ia, dva, dsa, ea, soca = x1, i1, dv1, ds1, e, soc1
-        t = t1
-        n_steps += 1
+    ends = np.ascontiguousarray(plan.ends_s, dtype=float)
+    if ends.size == 0:
+        ends = np.array([math.inf])
+    n_steps = run_to_eod(
+        params, np.ascontiguousarray(x), ends,
+        np.ascontiguousarray(plan.values, dtype=float), np.ascontiguousarray(plan.is_power),
+        n_legs, plan.after_last_leg == 'repeat', np.ascontiguousarray(mult), float(v_eod_v),
+        float(soc_floor), float(dt_s), float(horizon_s),
+        float(max_dt_s) if max_dt_s is not None else float(dt_s), time_to_eod, code)
     return EodSimulation(time_to_eod_s=time_to_eod,
-                         criteria=tuple(CRITERIA[c] for c in code), n_steps=n_steps)
-
-
-# Runs of fixed steps inside a current leg (`simulate_steps`): at least this many steps (else
-# step by step), at most this many (the rows that end early are simulated to the run's end).
-_MIN_RUN = 4
-_MAX_RUN = 64
-# Up to this many rows, a run goes row by row through the model's float kernel (`run_to_bound`):
-# a microsecond or two per row and step against about a microsecond per numpy call for all rows.
-_ROW_RUN_LIMIT = 27
-
-
-def _crossing_fractions(dv0: FloatArray, dv1: FloatArray, ds0: FloatArray,
-                        ds1: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Where in a step the voltage and SOC margins cross zero: fractions in [0, 1], or inf.
-
-    Linear interpolation between the margins at the step's start (`*0`) and end (`*1`); inf
-    for a margin still above zero at the end.
-    """
-    with np.errstate(divide='ignore', invalid='ignore'):
-        fv = np.where(dv1 <= 0, dv0 / (dv0 - dv1), np.inf)
-        fs = np.where(ds1 <= 0, ds0 / (ds0 - ds1), np.inf)
-    fv = np.where(np.isfinite(fv), np.clip(fv, 0.0, 1.0), np.inf)
-    fs = np.where(np.isfinite(fs), np.clip(fs, 0.0, 1.0), np.inf)
-    return fv, fs
-
-
-def _steps_inside(t: float, dt_s: float, end: float) -> int:
-    """How many whole steps of `dt_s` from `t` end before `end` (finite), leaving at least two
-    to the single steps (which find the leg's end with their tolerance)."""
-    return max(int((end - t) / dt_s) - 2, 0)
-
-
-def _adaptive_step(dv0: FloatArray, dv_cont: FloatArray, dv1: FloatArray, ds0: FloatArray,
-                   ds1: FloatArray, h: float, dt_s: float, max_dt_s: float) -> float:
-    """Next step: a fraction of the earliest time to EOD at the present rates, bounded."""
-    rate_v = np.maximum((dv0 - dv_cont) / h, 1e-12)      # V/s, positive when falling
-    rate_s = np.maximum((ds0 - ds1) / h, 1e-15)          # 1/s
-    t_cross = min(float(np.min(dv1 / rate_v)), float(np.min(ds1 / rate_s)))
-    t_dv = _ADAPTIVE_DV_V / float(np.max(rate_v))
-    return min(max(min(_ADAPTIVE_FRACTION * t_cross, t_dv), dt_s), max_dt_s)
+                         criteria=tuple(CRITERIA[c] for c in code), n_steps=int(n_steps))
 
 
 # --- The result --------------------------------------------------------------------------------

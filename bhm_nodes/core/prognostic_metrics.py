@@ -1,4 +1,4 @@
-"""Prognostic metrics of a series of EOD predictions against the true EOD (SPEC 5).
+"""Prognostic metrics of a series of EOD predictions against the true EOD (docs/equations.md, Accuracy and prognostic metrics).
 
 After Saxena et al. ("Metrics for offline evaluation of prognostic performance", 2010), as
 paper 002 section 5 applies them. A prediction made at `t` of EOD `e` has the RUL `e - t`; the

@@ -1,4 +1,4 @@
-"""End-of-discharge (EOD) and remaining-useful-life (RUL) prediction (SPEC section 5).
+"""End-of-discharge (EOD) and remaining-useful-life (RUL) prediction (docs/equations.md, EOD prediction).
 
 The methods, all fed by the stream of SOC estimates:
 
@@ -30,8 +30,9 @@ from numpy.typing import NDArray
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.flight_plan import KIND_POWER, FlightPlan
 from bhm_nodes.core.adaptive import ResistanceAugmentedModel
-from bhm_nodes.core.models import BatteryModel, current_for_power
-from bhm_nodes.core.prediction import (EodDistribution, predict_monte_carlo, predict_unscented,
+from bhm_nodes.models import BatteryModel, current_for_power
+from bhm_nodes.models.eod import run_to_eod
+from bhm_nodes.core.prediction import (CRITERIA, EodDistribution, predict_monte_carlo, predict_unscented,
                                        recent_mean_load_plan)
 from bhm_nodes.core.tracker import SocEstimate
 
@@ -126,53 +127,17 @@ def simulate_to_eod(model: BatteryModel, x0: FloatArray, *, power_w: FloatArray 
         raise ValueError(msg)
     x = np.array(x0, dtype=float, ndmin=2)
     m = x.shape[0]
-    time_to_eod = np.full(m, np.nan)
-    criterion = ['none'] * m
-
-    def load_current_rows(states: FloatArray, rows: NDArray[np.intp]) -> FloatArray:
-        if power_w is not None:
-            return current_for_power(model, states, np.broadcast_to(power_w, (m,))[rows])
-        return np.broadcast_to(np.asarray(current_a, dtype=float), (m,))[rows].copy()
-
-    def margins(states: FloatArray, current: FloatArray) -> tuple[FloatArray, FloatArray]:
-        with np.errstate(invalid='ignore'):
-            v = model.voltage(states, np.nan_to_num(current))
-        v = np.where(np.isnan(current), -np.inf, v)  # power not deliverable: collapsed
-        return v - v_eod_v, model.soc(states) - soc_floor
-
-    i_now = load_current_rows(x, np.arange(m))
-    dv, ds = margins(x, i_now)
-    done_now = (dv <= 0) | (ds <= 0)
-    time_to_eod[done_now] = 0.0
-    for k in np.flatnonzero(done_now):
-        criterion[k] = 'voltage' if dv[k] <= 0 else 'soc'
-    # Only the rows still discharging are carried from step to step.
-    rows = np.flatnonzero(~done_now)
-    xa, ia, dva, dsa = x[rows], i_now[rows], dv[rows], ds[rows]
-    t = 0.0
-    for _ in range(int(math.ceil(horizon_s / dt_s))):
-        if rows.size == 0:
-            break
-        x_next = model.step(xa, np.nan_to_num(ia, nan=0.0), dt_s)
-        i_next = load_current_rows(x_next, rows)
-        dv_next, ds_next = margins(x_next, i_next)
-        ended = (dv_next <= 0) | (ds_next <= 0)
-        if ended.any():
-            # Linear interpolation of each margin to its zero inside the step.
-            with np.errstate(divide='ignore', invalid='ignore'):
-                fv = np.where(dv_next <= 0, dva / (dva - dv_next), np.inf)
-                fs = np.where(ds_next <= 0, dsa / (dsa - ds_next), np.inf)
-            fv = np.where(np.isfinite(fv), np.clip(fv, 0.0, 1.0), np.inf)
-            fs = np.where(np.isfinite(fs), np.clip(fs, 0.0, 1.0), np.inf)
-            for j in np.flatnonzero(ended):
-                time_to_eod[rows[j]] = t + min(fv[j], fs[j]) * dt_s
-                criterion[rows[j]] = 'voltage' if fv[j] <= fs[j] else 'soc'
-            keep = ~ended
-            rows, x_next, i_next = rows[keep], x_next[keep], i_next[keep]
-            dv_next, ds_next = dv_next[keep], ds_next[keep]
-        xa, ia, dva, dsa = x_next, i_next, dv_next, ds_next
-        t += dt_s
-    return time_to_eod, criterion
+    load = np.broadcast_to(np.asarray(power_w if power_w is not None else current_a,
+                                      dtype=float), (m,))
+    time_to_eod = np.empty(m)
+    code = np.empty(m, dtype=np.int64)
+    # One leg held for ever, the rows' loads as their multipliers: the one simulation loop.
+    run_to_eod(np.asarray(model.params), np.ascontiguousarray(x),   # type: ignore[attr-defined]
+               np.array([math.inf]), np.array([1.0]), np.array([power_w is not None]), 1, True,
+               np.ascontiguousarray(load.reshape(m, 1)), float(v_eod_v), float(soc_floor),
+               float(dt_s), float(horizon_s), float(dt_s), time_to_eod, code)
+    criterion = [CRITERIA[c] for c in code]
+    return np.where(np.isfinite(time_to_eod), time_to_eod, np.nan), criterion
 
 
 class _LoadWindow:

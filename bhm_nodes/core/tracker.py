@@ -6,12 +6,13 @@ step's current (the mean of the two samples bounding it), steps the estimator, a
 `SocEstimate` or the reason the sample was skipped. The ROS node and the offline evaluator both
 call it, so a replayed bag and a live battery are processed the same way.
 
-It runs once per sample, up to hundreds of times a second. The ordinary sample (the filter
-running, the sample good, no gap, no divergence) of an EKF or Coulomb counter on a Thevenin or
-2RC model goes through `bhm_nodes.core._fast_tracker`, the same step in C (the estimator's C
-sample loop calls it without Python); every other sample, and every other filter, takes the
-Python path below, which is the reference. The state moves between the two only when the path
-changes (`FastTracker.load` and `dump`).
+It runs once per sample, up to hundreds of times a second. The per-sample work is compiled once
+in `bhm_nodes.core.tracker_kernel`: the checks, the step's current and the moving averages, the
+divergence test, and the whole ordinary sample (the filter running, the sample good, no gap, no
+divergence) of an EKF or Coulomb counter, which `bhm_nodes.core._fast_tracker` holds for C
+callers (the estimator's C sample loop calls it without Python). Every other sample, and every
+other filter, takes the Python path below around the same kernels. The state moves between the
+two only when the path changes (`FastTracker.load` and `dump`).
 """
 from __future__ import annotations
 
@@ -22,9 +23,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from bhm_nodes.core import tracker_kernel
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.estimators import Estimator, StepResult, make_estimator
-from bhm_nodes.core.models import BatteryModel
+from bhm_nodes.models import BatteryModel
 
 try:
     from bhm_nodes.core._fast_tracker import FastTracker
@@ -177,17 +179,28 @@ class SocTracker:
         # Voltages beyond these cannot come from this battery: wrong unit or a broken sensor.
         self._v_low = 0.5 * battery.v_eod_v
         self._v_high = 1.25 * battery.v_max_v
+        self._kernel_spec = self._spec()
         # The C step of the ordinary sample, None where it does not apply or is not built.
         self.core = self._fast_core() if fast else None
 
-    def _fast_core(self) -> Any:
-        fast_spec = getattr(self._estimator, 'fast_spec', None)
-        spec = fast_spec() if FastTracker is not None and fast_spec is not None else None
-        if spec is None:
-            return None
+    def _spec(self) -> FloatArray:
+        """The tracker spec of `tracker_kernel` for this battery, options and filter."""
+        est: Any = self._estimator
+        tuning = est.tuning
+        n = est.model.n_states
         cfg = self.config
-        return FastTracker(*spec, self._v_low, self._v_high, cfg.max_gap_s, cfg.divergence_tau_s,
-                           cfg.divergence_nis)
+        return np.array([1.0 if est.name == 'ekf' else 0.0, self._v_low, self._v_high,
+                         cfg.max_gap_s, cfg.divergence_tau_s, cfg.divergence_nis,
+                         tuning.current_noise_std_a, float(est.model.capacity_ah) * 3600.0,
+                         tuning.voltage_noise_std_v ** 2, float(n),
+                         *tuning.process_noise_density], dtype=float)
+
+    def _fast_core(self) -> Any:
+        if FastTracker is None or self._estimator.name not in ('ekf', 'cc'):
+            return None
+        est: Any = self._estimator
+        return FastTracker(tracker_kernel.ORDINARY_ADDRESS, est.model.params.tolist(),
+                           self._spec().tolist(), est.model.n_states)
 
     @property
     def estimator(self) -> Estimator:
@@ -214,24 +227,33 @@ class SocTracker:
         """True once the first good sample has been seen."""
         return self._last is not None
 
+    def _state(self) -> FloatArray:
+        """The tracker's header of a `tracker_kernel` state vector (no filter state)."""
+        last = self._last
+        if last is None:
+            return np.zeros(tracker_kernel.STATE_HEADER)
+        return np.array([1.0, last.t_s, last.voltage_v, last.current_a, self._mean_current,
+                         self._nis, 0.0])
+
     def check(self, sample: Sample) -> tuple[str, str]:
         """Return `(kind, reason)` of why `sample` cannot be used, or `('', '')` when it can."""
         self._take_from_core()
-        isfinite = math.isfinite
-        if not (isfinite(sample.t_s) and isfinite(sample.voltage_v)
-                and isfinite(sample.current_a)):
+        code = tracker_kernel.check(self._kernel_spec, self._state(), float(sample.t_s),
+                                    float(sample.voltage_v), float(sample.current_a))
+        if code == tracker_kernel.OK:
+            return '', ''
+        if code == tracker_kernel.NON_FINITE:
             return SKIP_NON_FINITE, (f'non-finite sample (t={sample.t_s}, '
                                      f'v={sample.voltage_v}, i={sample.current_a})')
-        if not self._v_low <= sample.voltage_v <= self._v_high:
+        if code == tracker_kernel.IMPLAUSIBLE:
             return SKIP_IMPLAUSIBLE, (
                 f'voltage {sample.voltage_v:.3f} V outside the plausible range '
                 f'{self._v_low:.1f}..{self._v_high:.1f} V of battery '
                 f'{self.battery.name!r} (wrong unit or sensor fault?)')
-        if self._last is not None and sample.t_s <= self._last.t_s:
-            kind, what = ((SKIP_DUPLICATE, 'duplicate') if sample.t_s == self._last.t_s
-                          else (SKIP_BACKWARDS, 'going backwards'))
-            return kind, f'time stamp {what}: {sample.t_s:.6f} s after {self._last.t_s:.6f} s'
-        return '', ''
+        assert self._last is not None
+        kind, what = ((SKIP_DUPLICATE, 'duplicate') if code == tracker_kernel.DUPLICATE
+                      else (SKIP_BACKWARDS, 'going backwards'))
+        return kind, f'time stamp {what}: {sample.t_s:.6f} s after {self._last.t_s:.6f} s'
 
     def update(self, sample: Sample) -> SocEstimate | Skipped:
         """Process one sample; return the new estimate or why the sample was skipped."""
@@ -279,31 +301,31 @@ class SocTracker:
             else:
                 x0 = model.initial_state(self.config.initial_soc)
             return self._initialize(sample, x0, STATUS_OK, '')
-        dt = sample.t_s - self._last.t_s
-        current = 0.5 * (sample.current_a + self._last.current_a)
-        self._mean_current += (1.0 - math.exp(-dt / 30.0)) * (current - self._mean_current)
+        state = self._state()
+        dt, current, self._mean_current = tracker_kernel.begin(
+            state, float(sample.t_s), float(sample.current_a))
         result = est.step(dt, current, sample.voltage_v, sample.current_a)
         if self._rival is not None:
             result = self._weigh_hypotheses(sample, dt, current, result)
             est = self._estimator
         self._last = sample
+        self._nis, flags = tracker_kernel.finish(self._kernel_spec, state, dt,
+                                                 float(result.innovation_v),
+                                                 float(result.innovation_std_v))
         status, message = STATUS_OK, ''
-        if dt > self.config.max_gap_s:
+        if flags & tracker_kernel.GAP:
             status, message = STATUS_WARN, f'gap of {dt:.1f} s in the measurements'
-        if result.innovation_std_v > 0:
-            nis = (result.innovation_v / result.innovation_std_v) ** 2
-            self._nis += (1.0 - math.exp(-dt / self.config.divergence_tau_s)) * (nis - self._nis)
-            if self._nis > self.config.divergence_nis:
-                self.reinitializations += 1
-                self._rival = None
-                x = state_from_voltage(model, sample.voltage_v, sample.current_a,
-                                       settled_current_a=self._mean_current)
-                soc0 = float(model.soc(x))
-                return self._initialize(
-                    sample, x, STATUS_WARN,
-                    f'filter diverged (innovation {self._nis:.0f}x its expected size): '
-                    f're-initialized from the voltage at SOC {soc0:.3f} '
-                    f'({self.reinitializations} so far)')
+        if flags & tracker_kernel.DIVERGED:
+            self.reinitializations += 1
+            self._rival = None
+            x = state_from_voltage(model, sample.voltage_v, sample.current_a,
+                                   settled_current_a=self._mean_current)
+            soc0 = float(model.soc(x))
+            return self._initialize(
+                sample, x, STATUS_WARN,
+                f'filter diverged (innovation {self._nis:.0f}x its expected size): '
+                f're-initialized from the voltage at SOC {soc0:.3f} '
+                f'({self.reinitializations} so far)')
         return self._estimate(sample, result.voltage_pred_v, result.innovation_v,
                               result.innovation_std_v, status, message)
 

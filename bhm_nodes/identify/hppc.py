@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.core.battery import Battery
-from bhm_nodes.core.models import Rc2Model, TheveninModel
+from bhm_nodes.models import Rc2Model, TheveninModel
 from bhm_nodes.identify.ocv_fit import (
     OcvPoint, OcvShape, OcvTable, PinnedShape, fit_polynomial, monotone_table, ocv_points,
     pin_shape)

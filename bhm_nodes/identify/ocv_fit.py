@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.optimize import least_squares
 
-from bhm_nodes.core.ocv import PolynomialOcv
+from bhm_nodes.models.ocv import PolynomialOcv
 from bhm_nodes.identify.segment import (
     DISCHARGE, REST, HppcError, Segment, SegmentConfig, discharged_ah, segment_record,
     thresholds)

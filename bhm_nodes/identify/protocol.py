@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.core.models import BatteryModel
+from bhm_nodes.models import BatteryModel
 from bhm_nodes.io import Recording
 
 FloatArray = NDArray[np.float64]

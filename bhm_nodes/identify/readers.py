@@ -1,4 +1,4 @@
-"""Reading HPPC and OCV test files: the SPEC section 9 formats and Arbin/BTC cycler exports.
+"""Reading HPPC and OCV test files: the recording formats (docs/formats.md) and Arbin/BTC cycler exports.
 
 `read_test_file` accepts what `bhm_nodes.io.read_recording` reads (a CSV with `time_s, voltage_v,
 current_a`, a rosbag2 with `BatteryState`, a PX4 ULog or an ArduPilot DataFlash log, see
@@ -84,13 +84,13 @@ def read_test_file(path: str | Path, *, file_format: str = 'auto',
     Parameters
     ----------
     path
-        A SPEC CSV, a rosbag2 (directory, `.mcap` or `.db3`), an Arbin CSV export, a PX4 ULog
+        A CSV recording, a rosbag2 (directory, `.mcap` or `.db3`), an Arbin CSV export, a PX4 ULog
         or an ArduPilot DataFlash log.
     file_format
         One of `FORMATS`; `'auto'` detects it from the suffix and the header.
     current_sign
         Sign convention of the file's current. `None` takes the format's own: discharge-positive
-        for SPEC CSVs (SPEC section 9), discharge-negative for Arbin exports. Ignored for bags
+        for CSV recordings, discharge-negative for Arbin exports. Ignored for bags
         (`BatteryState` is discharge-negative by definition) and flight logs (discharge
         positive).
     topic

@@ -1,6 +1,6 @@
 """`sensor_replay` node: publishes a recorded flight as `battery/state`, with its own timing.
 
-Reads a rosbag2 (directory, `.mcap` or `.db3`), a CSV (SPEC section 9), or a PX4 ULog / ArduPilot
+Reads a rosbag2 (directory, `.mcap` or `.db3`), a CSV recording (docs/formats.md), or a PX4 ULog / ArduPilot
 DataFlash flight log (battery `instance`, see `bhm_nodes.recordings`). Bag messages are republished
 byte for byte, header stamps included; a CSV or a log is converted to BatteryState (current negated
 to the ROS convention; a log's stamps are the autopilot's boot time). `truth/battery_state` is

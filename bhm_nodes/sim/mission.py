@@ -5,7 +5,7 @@ current legs as they are) from t = 0; after the last leg it keeps the last leg's
 loaded voltage reaches the cut-off (`after_last_leg: repeat`) or stops at the end of the plan
 (`rest`). Two truths produce a `TruthFlight` on the sensor's time grid:
 
-- `fly_battery`: a battery file's own model (`bhm_nodes.core.models.simulate`), a model-matched
+- `fly_battery`: a battery file's own model (`bhm_nodes.models.eod`), a model-matched
   truth; its SOC is the model's.
 - `bhm_nodes.sim.pybamm_cell.fly_pybamm`: a PyBaMM cell scaled to a pack.
 
@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan
-from bhm_nodes.core.models import BatteryModel, current_for_power, simulate
+from bhm_nodes.models import BatteryModel, current_for_power, simulate
 from bhm_nodes.sim.output import SimulatedRecording
 
 FloatArray = NDArray[np.float64]

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.core.ocv import OcvCurve
+from bhm_nodes.models.ocv import OcvCurve
 
 FloatArray = NDArray[np.float64]
 

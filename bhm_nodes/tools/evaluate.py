@@ -1,4 +1,4 @@
-"""`bhm-evaluate`: run the estimator and prognoser core over a recording, offline (SPEC 9).
+"""`bhm-evaluate`: run the estimator and prognoser core over a recording, offline.
 
     bhm-evaluate FLIGHT_FILE --battery battery.yaml --output DIR [--estimator {cc,ekf,ukf}]
                  [--initial-soc S] [--v-eod V] [--current-sign ...] [--topic T]
@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='SOC at the first sample (default: from the first voltage)')
     parser.add_argument('--v-eod', type=float, default=None, help='cut-off voltage (V, pack)')
     parser.add_argument('--flight-plan', type=Path, default=None,
-                        help='flight plan YAML (SPEC 9); default: forecast from the recent load')
+                        help='flight plan YAML; default: forecast from the recent load')
     parser.add_argument('--current-sign', default='discharge-positive', choices=CURRENT_SIGNS)
     parser.add_argument('--topic', default=DEFAULT_TOPIC, help='BatteryState topic in a bag')
     parser.add_argument('--instance', type=_instance, default=0,

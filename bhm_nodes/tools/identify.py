@@ -5,7 +5,7 @@
         [--v-eod V] [--v-max V] [--format FMT] [--ocv-model {table,polynomial}]
         [--instance N] ...
 
-HPPC_FILE is a SPEC CSV (`time_s, voltage_v, current_a`), a rosbag2 with `BatteryState`, an Arbin
+HPPC_FILE is a CSV recording (`time_s, voltage_v, current_a`), a rosbag2 with `BatteryState`, an Arbin
 export (BTC `*_Wb_1.CSV`), detected from the header, or a PX4 ULog / ArduPilot DataFlash log,
 detected from its first bytes (`--instance` picks the battery). The test is of one cell (or
 whatever unit was tested); `--series`/`--parallel` say how many make the battery, and the file's
@@ -81,7 +81,7 @@ def _positive_float(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command-line interface (SPEC section 9, extended)."""
+    """The command-line interface."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n\n')[0])
     parser.add_argument('hppc_file', type=Path,
                         help='HPPC test: CSV, bag, Arbin export, PX4 ULog or ArduPilot '

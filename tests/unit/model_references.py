@@ -1,7 +1,7 @@
 """Shared pieces of the model tests: drone-like load profiles and fine-step ODE references.
 
 The references integrate the continuous-time circuit equations of docs/equations.md, written here
-again independently of `bhm_nodes.core.models`, with `scipy.integrate.solve_ivp` at tight
+again independently of `bhm_nodes.models`, with `scipy.integrate.solve_ivp` at tight
 tolerances over each leg of constant current.
 """
 from __future__ import annotations

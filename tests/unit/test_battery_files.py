@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from bhm_nodes.core.battery import BatteryFileError, battery_from_dict, load_battery
-from bhm_nodes.core.models import NasaCircuitModel, Rc2Model, TheveninModel, simulate
+from bhm_nodes.models import NasaCircuitModel, Rc2Model, TheveninModel, simulate
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 PAPER000_OCV = [3.353, 2.478, -9.902, 19.01, -14.44, 2.351, 1.319]

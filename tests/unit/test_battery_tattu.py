@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.core.models import TheveninModel
+from bhm_nodes.models import TheveninModel
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig, Sample
 
 ROOT = Path(__file__).resolve().parents[2]

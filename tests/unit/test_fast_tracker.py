@@ -17,12 +17,13 @@ import math
 import numpy as np
 import pytest
 
-from bhm_nodes.core import models, tracker as tracker_module
+from bhm_nodes import models
+from bhm_nodes.core import tracker as tracker_module
 from bhm_nodes.core.battery import Battery, FilterTuning, load_battery
-from bhm_nodes.core.models import BatteryModel
-from bhm_nodes.core.ocv import TableOcv
+from bhm_nodes.models import BatteryModel
+from bhm_nodes.models.ocv import TableOcv
 from bhm_nodes.core.tracker import Sample, Skipped, SocEstimate, SocTracker, TrackerConfig
-from tests.unit.test_float_ekf import CONFIG, TUNING_2, TUNING_3, _rc2_tables, _thevenin_tables
+from tests.unit.filter_cases import CONFIG, TUNING_2, TUNING_3, _rc2_tables, _thevenin_tables
 
 pytestmark = pytest.mark.skipif(tracker_module.FastTracker is None,
                                 reason='bhm_nodes.core._fast_tracker is not built')
@@ -136,37 +137,6 @@ def test_events_take_the_python_path_and_the_state_comes_back(estimator: str) ->
     assert fast.core is not None and 0.8 * len(samples) < fast.core.n_steps <= len(samples) - 6
 
 
-@pytest.mark.parametrize('estimator', ['ekf', 'cc'])
-@pytest.mark.parametrize('ocv', ['polynomial', 'table'])
-def test_with_the_same_exp_the_two_are_bit_for_bit(monkeypatch: pytest.MonkeyPatch,
-                                                    estimator: str, ocv: str) -> None:
-    """With the C library's exp on the Python path too (constant RC parameters take it from
-    `_exp_decay`), every number is the same to the last bit, events included."""
-    monkeypatch.setattr(models, '_exp_decay', lambda dt, tau: math.exp(-dt / tau))
-    pack = load_battery(CONFIG / 'battery_paper000_6s.yaml')
-    if ocv == 'table':
-        grid = np.linspace(0.0, 1.0, 21)
-        table = TableOcv(tuple(grid.tolist()), tuple(pack.model.ocv.voltage(grid).tolist()))
-        pack = dataclasses.replace(pack, model=dataclasses.replace(pack.model, ocv=table))
-    samples = _events(_stream(pack, 3000, seed=5), pack)
-    config = TrackerConfig(estimator=estimator, hypothesis_window_s=20.0)
-    fast, slow = SocTracker(pack, config), SocTracker(pack, config, fast=False)
-    for k, sample in enumerate(samples):
-        a, b = fast.update(sample), slow.update(sample)
-        if isinstance(b, Skipped):
-            assert a == b, k
-            continue
-        assert isinstance(a, SocEstimate)
-        assert (a.soc, a.soc_std, a.voltage_pred_v, a.innovation_v, a.innovation_std_v,
-                a.status, a.status_message) == (b.soc, b.soc_std, b.voltage_pred_v,
-                                                b.innovation_v, b.innovation_std_v, b.status,
-                                                b.status_message), k
-        assert np.array_equal(a.state, b.state) and np.array_equal(a.covariance, b.covariance), k
-    assert fast.core is not None and fast.core.n_steps > len(samples) // 2
-    assert fast.estimator.float_state() == slow.estimator.float_state()   # type: ignore
-    assert (fast._nis, fast._mean_current) == (slow._nis, slow._mean_current)   # handed back
-
-
 def test_a_declined_sample_changes_nothing() -> None:
     battery = _batteries()['thevenin_tables']
     tracker = SocTracker(battery, TrackerConfig(initial_soc=0.8))
@@ -202,11 +172,12 @@ def test_reading_the_estimator_brings_the_state_back() -> None:
     assert fast.core is not None and fast.core.n_steps > len(samples) // 2
 
 
-def test_the_c_step_only_takes_what_it_computes() -> None:
+def test_the_c_step_takes_every_ekf_and_coulomb_counter() -> None:
     pack = load_battery(CONFIG / 'battery_paper000_6s.yaml')
     edge = load_battery(CONFIG / 'battery_paper002_edge540t.yaml')
-    for battery, estimator in ((pack, 'ukf'), (pack, 'ekf_joint'), (edge, 'ekf'), (edge, 'cc')):
-        assert SocTracker(battery, TrackerConfig(estimator=estimator)).core is None
+    assert SocTracker(pack, TrackerConfig(estimator='ukf')).core is None
+    for battery, estimator in ((pack, 'ekf_joint'), (edge, 'ekf'), (edge, 'cc')):
+        assert SocTracker(battery, TrackerConfig(estimator=estimator)).core is not None
     tracker = SocTracker(pack, TrackerConfig())
     assert tracker.core is not None
     tracker.estimator = SocTracker(pack, TrackerConfig()).estimator   # another object: no C
@@ -224,18 +195,17 @@ def test_without_the_extension_everything_takes_python(monkeypatch: pytest.Monke
 def test_bad_construction_is_refused() -> None:
     tracker = SocTracker(_batteries()['thevenin_tables'], TrackerConfig(initial_soc=0.5))
     est = tracker.estimator
-    spec = list(est.fast_spec())   # type: ignore[attr-defined]
-    tail = (10.0, 30.0, 5.0, 10.0, 25.0)
+    params = est.model.params.tolist()
+    spec = tracker._spec().tolist()
+    address = tracker_module.tracker_kernel.ORDINARY_ADDRESS
     cls = tracker_module.FastTracker
-    for k, bad in ((0, 'ukf'), (1, ('spline',)), (2, ((0.0, 1.0), (1.0,), ())), (3, ()),
-                   (6, (1.0,))):
-        args = list(spec)
-        args[k] = bad
+    for bad in ((0, params, spec, 2), (address, params, spec, 0), (address, params, spec, 5),
+                (address, ['a'], spec, 2), (address, params, None, 2)):
         with pytest.raises((ValueError, TypeError)):
-            cls(*args, *tail)
-    with pytest.raises(ValueError):
-        cls(*spec, 10.0, 30.0, 5.0, 0.0, 25.0)   # divergence_tau_s must be > 0
-    core = cls(*spec, *tail)
+            cls(*bad)
+    core = cls(address, params, spec, 2)
+    with pytest.raises(RuntimeError):
+        core.__init__(address, params, spec, 2)   # once only
     with pytest.raises(ValueError):
         core.load((0.5,), ((1.0, 0.0), (0.0, 1.0)), 0.0, 12.0, 1.0, 0.0, 0.0)
     with pytest.raises(RuntimeError):

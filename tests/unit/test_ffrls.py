@@ -16,8 +16,8 @@ import pytest
 from bhm_nodes.core.ffrls import (
     arx_coefficients, Ffrls, FfrlsConfig, FfrlsResult, FfrlsStatus,
     rc_parameters)
-from bhm_nodes.core.models import TheveninModel
-from bhm_nodes.core.ocv import PolynomialOcv
+from bhm_nodes.models import TheveninModel
+from bhm_nodes.models.ocv import PolynomialOcv
 
 FloatArray = NDArray[np.float64]
 

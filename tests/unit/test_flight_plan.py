@@ -15,7 +15,7 @@ from bhm_nodes.core.flight_plan import (
     climb_power_w, cruise_power_w, descent_power_w, energy_cost_per_km_usd, eq1_power_w,
     flight_plan_from_dict, FlightLeg, FlightPlan, FlightPlanError, G_MPS2, hover_power_w,
     load_flight_plan, Vehicle, worst_case_energy_kwh)
-from bhm_nodes.core.models import simulate
+from bhm_nodes.models import simulate
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 MISSIONS = CONFIG / 'missions'

@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bhm_nodes.core.models import TheveninModel
-from bhm_nodes.core.ocv import TableOcv
+from bhm_nodes.models import TheveninModel
+from bhm_nodes.models.ocv import TableOcv
 from bhm_nodes.identify import segment as seg
 from bhm_nodes.identify.hppc import IdentifyConfig, identify_hppc
 from bhm_nodes.identify.ocv_fit import isotonic, monotone_table

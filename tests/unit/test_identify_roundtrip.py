@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from bhm_nodes.core.battery import battery_from_dict
-from bhm_nodes.core.models import BatteryModel, Rc2Model, TheveninModel
-from bhm_nodes.core.ocv import TableOcv
+from bhm_nodes.models import BatteryModel, Rc2Model, TheveninModel
+from bhm_nodes.models.ocv import TableOcv
 from bhm_nodes.identify.hppc import (
     IdentifyConfig, Identification, Simulation, battery_document, identify_hppc, validate)
 from bhm_nodes.identify.ocv_fit import OcvShape, slow_branch

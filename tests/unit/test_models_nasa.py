@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bhm_nodes.core.models import NasaCircuitModel, current_for_power, simulate
+from bhm_nodes.models import NasaCircuitModel, current_for_power, simulate
 from tests.unit.model_references import central_jacobian, drone_legs, integrate_legs
 
 TABLE1 = {

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bhm_nodes.core.models import TheveninModel, current_for_power, simulate
-from bhm_nodes.core.ocv import PolynomialOcv
+from bhm_nodes.models import TheveninModel, current_for_power, simulate
+from bhm_nodes.models.ocv import PolynomialOcv
 from tests.unit.model_references import central_jacobian, drone_legs, integrate_legs
 
 PAPER000_OCV = (3.353, 2.478, -9.902, 19.01, -14.44, 2.351, 1.319)

@@ -11,9 +11,9 @@ import pytest
 
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, load_flight_plan
-from bhm_nodes.core.models import BatteryModel, current_for_power, simulate
+from bhm_nodes.models import BatteryModel, current_for_power, kernels, simulate
 from bhm_nodes.core.prediction import (
-    _power_current, EodDistribution, predict_monte_carlo, predict_recent_mean_load,
+    EodDistribution, predict_monte_carlo, predict_recent_mean_load,
     predict_unscented, recent_mean_load_plan, simulate_plan_to_eod, state_sigma_points,
     summarize_eod, uniform_multiplier_points, uniform_sigma_points, weighted_quantile)
 from bhm_nodes.core.prognostics import simulate_to_eod
@@ -86,7 +86,7 @@ def test_power_is_solved_for_current_as_models_does(thevenin: Battery) -> None:
     power = rng.uniform(0.0, 3000.0, 50)         # the largest ones cannot be delivered
     e, r = model.source_and_resistance(x)
     expected = current_for_power(model, x, power)
-    got = _power_current(e, r, power)
+    got = np.array([kernels.power_current(ek, rk, pk) for ek, rk, pk in zip(e, r, power)])
     assert np.isnan(expected).any() and not np.isnan(expected).all()
     assert np.array_equal(np.isnan(got), np.isnan(expected))
     ok = ~np.isnan(expected)
@@ -349,45 +349,6 @@ def test_already_at_eod(thevenin: Battery) -> None:
                                  np.zeros((2, 2)), constant('power', 1e6), t_s=0.0,
                                  v_eod_v=1.0, soc_floor=0.0)
     assert collapse.eod_mean_s == pytest.approx(0.0) and collapse.criterion == 'voltage'
-
-
-class CountingModel:
-    """A model wrapper counting the calls the time loop makes."""
-
-    def __init__(self, model: BatteryModel, *, fused: bool = True) -> None:
-        self.model = model
-        self.fused = fused
-        self.calls = {'step': 0, 'source_and_resistance': 0, 'soc': 0, 'step_and_observe': 0}
-
-    def __getattr__(self, name: str) -> Any:
-        if name == 'step_and_observe' and not self.fused:
-            raise AttributeError(name)
-        attr = getattr(self.model, name)
-        if name in self.calls:
-            def counted(*args: Any, **kwargs: Any) -> Any:
-                self.calls[name] += 1
-                return attr(*args, **kwargs)
-            return counted
-        return attr
-
-
-def test_one_model_call_per_step_for_all_samples(edge: Battery) -> None:
-    plan = load_flight_plan(MISSIONS / 'paper002_edge540t_flight_plan.yaml')
-    x = edge.model.initial_state(1.0)
-    p = np.diag([140.0 ** 2, 5.0 ** 2, 0.5 ** 2])
-    for predict, kwargs in ((predict_unscented, {}), (predict_monte_carlo, {'n_samples': 200})):
-        # The model's fused step (`models.SteppingModel`) once per step, after one look at the
-        # starting states; without it, the three calls it fuses, with the same results.
-        counting = CountingModel(edge.model)
-        res = predict(counting, x, p, plan, t_s=0.0, v_eod_v=17.0, **kwargs)
-        assert res.n_steps > 1000
-        assert counting.calls == {'step': 0, 'source_and_resistance': 1, 'soc': 1,
-                                  'step_and_observe': res.n_steps}
-        plain = CountingModel(edge.model, fused=False)
-        res_plain = predict(plain, x, p, plan, t_s=0.0, v_eod_v=17.0, **kwargs)
-        assert plain.calls == {'step': res.n_steps, 'source_and_resistance': res.n_steps + 1,
-                               'soc': res.n_steps + 1, 'step_and_observe': 0}
-        np.testing.assert_array_equal(res_plain.eod_samples_s, res.eod_samples_s)
 
 
 def test_adaptive_steps_stay_close_to_one_second_steps(edge: Battery) -> None:

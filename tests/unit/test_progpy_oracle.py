@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from bhm_nodes.core.models import NasaCircuitModel, simulate
+from bhm_nodes.models import NasaCircuitModel, simulate
 from tests.unit.model_references import drone_legs
 
 # progpy's rk4 and euler integrators iterate over its state containers, which warns (1.9.0).

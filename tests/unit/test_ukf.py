@@ -70,7 +70,7 @@ def test_ukf_converges_and_agrees_with_filterpy(battery: Battery) -> None:
                       hx=lambda x, i: np.atleast_1d(model.voltage(x, i)))
     ref.x, ref.P = x0.copy(), p0.copy()
     ref.R = np.array([[tuning.voltage_noise_std_v ** 2]])
-    ref.Q = ours._process_noise(dt)
+    ref.Q = ours.process_noise(dt)
     est_ours, est_ref = np.empty(len(current)), np.empty(len(current))
     for k, (i, v) in enumerate(zip(current, volts)):
         ours.step(dt, i, v)

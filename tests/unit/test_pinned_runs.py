@@ -1,8 +1,8 @@
-"""The fast paths of the models and estimators reproduce the straightforward implementation.
+"""The compiled models and estimators reproduce the runs of the first, plain numpy implementation.
 
-The values pinned below were recorded with the implementation before the speed work
-(item 5): per-call numpy on the public `BatteryModel` methods, the process noise rebuilt and the
-states re-validated at every step. The estimators must reproduce those SOC traces, states and
+The values pinned below were recorded with the first implementation: per-call numpy on the
+public `BatteryModel` methods, the process noise rebuilt and the states re-validated at every
+step. They are an oracle independent of the compiled kernels. The estimators must reproduce those SOC traces, states and
 covariances to round-off (1e-12 in SOC), and every model method its former values, on scenarios
 that reach the clamped ends of the SOC range, vary the time step, use a separate output current,
 and make the UKF repair an indefinite covariance.
@@ -19,8 +19,8 @@ import pytest
 
 from bhm_nodes.core.battery import FilterTuning, load_battery
 from bhm_nodes.core.estimators import UnscentedKalmanFilter, guarded_cholesky, make_estimator
-from bhm_nodes.core.models import BatteryModel, NasaCircuitModel, Rc2Model, TheveninModel
-from bhm_nodes.core.ocv import PolynomialOcv, TableOcv
+from bhm_nodes.models import BatteryModel, NasaCircuitModel, Rc2Model, TheveninModel
+from bhm_nodes.models.ocv import PolynomialOcv, TableOcv
 from bhm_nodes.paths import packaged_battery_file, share_file
 
 FloatArray = NDArray[np.float64]
@@ -271,50 +271,6 @@ def test_a_few_states_on_floats_equal_the_array_version(key: str) -> None:
                                       full_step[:7])
 
 
-class _ArrayMethodsOnly:
-    """A model offering the `BatteryModel` methods alone (no `SingleStateModel` methods)."""
-
-    def __init__(self, model: BatteryModel) -> None:
-        self._model = model
-        for name in ('name', 'state_names', 'capacity_ah', 'n_states', 'initial_state', 'step',
-                     'voltage', 'source_and_resistance', 'soc', 'soc_gradient', 'clamp',
-                     'state_jacobian', 'output_jacobian'):
-            setattr(self, name, getattr(model, name))
-
-
-@pytest.mark.parametrize('key', ['thevenin_tables_empty', 'rc2_tables', 'nasa_low_soc'])
-def test_filters_agree_through_the_array_methods(built_scenarios: dict[str, Scenario],
-                                                 key: str) -> None:
-    """A model without the single-state methods gets the same results through its arrays."""
-    scenario = built_scenarios[key]
-    plain = Scenario(_ArrayMethodsOnly(scenario.model), *(  # type: ignore[arg-type]
-        getattr(scenario, f) for f in ('tuning', 'x0', 'p0', 'dt_s', 'current_a', 'voltage_v',
-                                       'output_current_a')))
-    for name in PINNED_ESTIMATORS:
-        got, want = run(plain, name), run(scenario, name)
-        np.testing.assert_allclose(got['soc'], want['soc'], rtol=0.0, atol=1e-13)
-        np.testing.assert_allclose(got['p'], want['p'], rtol=1e-12, atol=0.0)
-
-
-class _ArrayOcvOnly:
-    """An OCV curve offering the `OcvCurve` methods alone (no `voltage_at`, `slope_at`)."""
-
-    def __init__(self, ocv: PolynomialOcv) -> None:
-        self.voltage, self.slope = ocv.voltage, ocv.slope
-        self.soc_from_voltage = ocv.soc_from_voltage
-
-
-def test_a_curve_without_float_methods_gives_the_same_values() -> None:
-    direct = _thevenin_tables()
-    wrapped = dataclasses.replace(direct, ocv=_ArrayOcvOnly(direct.ocv))  # type: ignore[arg-type]
-    x, current, dt = _probe_states(direct, 9, 3)
-    np.testing.assert_array_equal(wrapped.voltage(x, 7.5), direct.voltage(x, 7.5))
-    for row, i, d in zip(x, current.tolist(), dt.tolist()):
-        for a, b in zip(wrapped.predict_one(row, i, d) + wrapped.measure_one(row, i),
-                        direct.predict_one(row, i, d) + direct.measure_one(row, i)):
-            np.testing.assert_array_equal(a, b)
-
-
 def test_guarded_cholesky_is_numpys_factor() -> None:
     rng = np.random.default_rng(4)
     for n in (1, 2, 3, 4, 6):
@@ -332,17 +288,6 @@ def test_guarded_cholesky_is_numpys_factor() -> None:
     stack = np.stack([np.eye(2), 4.0 * np.eye(2)])
     np.testing.assert_array_equal(guarded_cholesky(stack)[0], np.linalg.cholesky(stack))
 
-
-def test_the_cached_process_noise_is_the_computed_one() -> None:
-    battery = load_battery(packaged_battery_file())
-    est = make_estimator('ekf', battery.model, battery.tuning)
-    for dt in (0.1, 0.1, 0.25, 0.1, 1.0, 1.0):
-        fresh = make_estimator('ekf', battery.model, battery.tuning)
-        np.testing.assert_array_equal(est._process_noise(dt), fresh._process_noise(dt))
-    assert not est._process_noise(1.0).flags.writeable   # shared: a write would corrupt it
-
-
-# --- Pinned values (recorded with the implementation before the speed work) ---------------------
 
 PINNED_RUNS: dict[str, dict[str, Any]] = {
     'thevenin_pack/cc': {
@@ -878,26 +823,3 @@ PINNED_PROBES: dict[str, dict[str, Any]] = {
 }
 
 
-@pytest.mark.parametrize('key', sorted(models()) + ['nasa_constant_ccp'])
-def test_step_and_observe_equals_its_three_calls(key: str) -> None:
-    """The simulators' fused step: `step`, `source_and_resistance` and `soc`, bit for bit.
-
-    On floats (up to `_FEW_SIM_ROWS` rows) and on arrays, with and without the source and SOC
-    of the previous call, across the clamped SOC ends and for several steps.
-    """
-    model = (dataclasses.replace(NasaCircuitModel(**EDGE540T), ccp1_f=0.0)
-             if key == 'nasa_constant_ccp' else models()[key])
-    x, current, _ = _probe_states(model, 24, 3)
-    for dt in (1.0, 0.1, 7.0):
-        for k in (1, 7, 16, 17, 24):
-            want_x = model.step(x[:k], current[:k], dt)
-            want_e, want_r = model.source_and_resistance(want_x)
-            want_s = model.soc(want_x)
-            e0, _ = model.source_and_resistance(x[:k])
-            for kwargs in ({}, {'source_v': e0, 'soc': model.soc(x[:k])}):
-                got_x, got_e, got_r, got_s = model.step_and_observe(  # type: ignore[attr-defined]
-                    x[:k], current[:k], dt, **kwargs)
-                np.testing.assert_array_equal(got_x, want_x)
-                np.testing.assert_array_equal(got_e, want_e)
-                np.testing.assert_array_equal(np.broadcast_to(got_r, want_r.shape), want_r)
-                np.testing.assert_array_equal(got_s, want_s)
