@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from bhm_nodes.core.adaptive import ResistanceAugmentedModel, augmented_tuning
 from bhm_nodes.core.battery import FilterTuning
 from bhm_nodes.core import filter_kernels
+from bhm_nodes.models import kernels
 from bhm_nodes.models import BatteryModel
 
 FloatArray = NDArray[np.float64]
@@ -61,9 +62,8 @@ class _Estimator:
             raise ValueError(msg)
         self.model = model
         self.tuning = tuning
-        self._q_density = np.asarray(tuning.process_noise_density, dtype=float)
-        self._r_v2 = tuning.voltage_noise_std_v ** 2
         self._params = np.asarray(model.params)   # type: ignore[attr-defined]
+        self._fs = filter_kernels.filter_spec(tuning, model.capacity_ah)
         self.x = model.initial_state(1.0)
         self.p = np.diag(np.square(tuning.initial_std))
 
@@ -83,7 +83,7 @@ class _Estimator:
     @property
     def soc(self) -> float:
         """Current SOC estimate."""
-        return float(self.model.soc(self.x))
+        return float(kernels.soc(self._params, np.ascontiguousarray(self.x, dtype=float)))
 
     @property
     def soc_std(self) -> float:
@@ -94,10 +94,9 @@ class _Estimator:
     def process_noise(self, dt_s: float) -> FloatArray:
         """Discrete process noise over `dt_s` at the current state (`filter_kernels`)."""
         q = np.zeros((self.model.n_states, self.model.n_states))
-        filter_kernels.add_process_noise(
-            self._params, np.ascontiguousarray(self.x, dtype=float), float(dt_s),
-            self._q_density, float(self.tuning.current_noise_std_a),
-            float(self.model.capacity_ah) * 3600.0, q)
+        filter_kernels.add_process_noise(self._params, self._fs,
+                                         np.ascontiguousarray(self.x, dtype=float),
+                                         float(dt_s), q)
         return q
 
     def step(self, dt_s: float, current_a: float, voltage_v: float,
@@ -114,8 +113,6 @@ class _CompiledFilter(_Estimator):
 
     def __init__(self, model: BatteryModel, tuning: FilterTuning) -> None:
         super().__init__(model, tuning)
-        self._current_std = float(tuning.current_noise_std_a)
-        self._charge_c = float(model.capacity_ah) * 3600.0
         self._out = np.empty(3)
 
     def reset(self, x: FloatArray, p: FloatArray | None = None) -> None:
@@ -156,9 +153,8 @@ class CoulombCounter(_CompiledFilter):
         current_a, dt_s = float(current_a), float(dt_s)
         i_out = current_a if output_current_a is None else float(output_current_a)
         self._prepare()
-        v_pred = float(filter_kernels.cc_step(
-            self._params, self.x, self.p, current_a, dt_s, i_out, self._q_density,
-            self._current_std, self._charge_c))
+        v_pred = float(filter_kernels.cc_step(self._params, self._fs, self.x, self.p, current_a,
+                                              dt_s, i_out))
         return StepResult(voltage_pred_v=v_pred, innovation_v=float(voltage_v) - v_pred,
                           innovation_std_v=0.0)
 
@@ -175,9 +171,8 @@ class ExtendedKalmanFilter(_CompiledFilter):
         i_out = current_a if output_current_a is None else float(output_current_a)
         self._prepare()
         out = self._out
-        filter_kernels.ekf_step(self._params, self.x, self.p, current_a, dt_s,
-                                float(voltage_v), i_out, self._q_density, self._current_std,
-                                self._charge_c, self._r_v2, out)
+        filter_kernels.ekf_step(self._params, self._fs, self.x, self.p, current_a, dt_s,
+                                float(voltage_v), i_out, out)
         v_post, innovation, s = out.tolist()
         return StepResult(v_post, innovation, _sqrt(s))
 
@@ -247,10 +242,8 @@ class UnscentedKalmanFilter(_Estimator):
         self.p = np.array(self.p, dtype=float)
         out = self._out
         self.repairs += int(filter_kernels.ukf_step(
-            self._params, self.x, self.p, current_a, dt_s, float(voltage_v), i_out,
-            self._q_density, float(self.tuning.current_noise_std_a),
-            float(self.model.capacity_ah) * 3600.0, self._r_v2, self.wm, self.wc, self._sqrt_c,
-            out))
+            self._params, self._fs, self.x, self.p, current_a, dt_s, float(voltage_v), i_out,
+            self.wm, self.wc, self._sqrt_c, out))
         v_post, innovation, s = out.tolist()
         return StepResult(voltage_pred_v=v_post, innovation_v=innovation,
                           innovation_std_v=_sqrt(s))

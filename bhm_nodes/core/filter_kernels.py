@@ -1,7 +1,9 @@
 """The compiled steps of Coulomb counting and the EKF: the one implementation of each.
 
 Both work on one state `x` (`(n,)`) and covariance `P` (`(n, n)`) in place, through the model
-kernels of `bhm_nodes.models.kernels`, so a filter step makes no Python object. The process
+kernels of `bhm_nodes.models.kernels`, so a filter step makes no Python object. The filter's
+constants are one vector `fs` (`filter_spec`): `[0]` current noise std (A), `[1]` capacity (C),
+`[2]` voltage noise variance (V^2), `[3:3+n]` process noise densities. The process
 noise over a step of `dt` is `diag(q) dt` plus the current sensor's noise integrated into the
 SOC, `(sigma_i dt / Q)^2`, along the SOC direction of the predicted state:
 `g g' / (g'g)^2` with `g = d soc / d x`. The EKF updates in Joseph form and symmetrizes; both
@@ -10,6 +12,7 @@ clamp the SOC of the mean only (P stays positive definite). See docs/equations.m
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -17,6 +20,13 @@ import numpy as np
 from bhm_nodes.models import kernels
 
 _JIT = dict(cache=True, nogil=True, error_model='numpy')
+
+
+def filter_spec(tuning: object, capacity_ah: float) -> np.ndarray:
+    """The filter constants `fs` of a `FilterTuning` (see the module docstring)."""
+    t: Any = tuning
+    return np.array([float(t.current_noise_std_a), float(capacity_ah) * 3600.0,
+                     float(t.voltage_noise_std_v) ** 2, *t.process_noise_density], dtype=float)
 
 
 @numba.njit(**_JIT)
@@ -40,11 +50,13 @@ def _sandwich(a, m):
 
 
 @numba.njit(**_JIT)
-def add_process_noise(p, x, dt, q_density, current_std, charge_c, out):
+def add_process_noise(p, fs, x, dt, out):
     """Add the discrete process noise over `dt` at the state `x` to `out` (`(n, n)`)."""
     n = x.shape[0]
+    current_std = fs[0]
+    charge_c = fs[1]
     for k in range(n):
-        out[k, k] += q_density[k] * dt
+        out[k, k] += fs[3 + k] * dt
     if current_std > 0.0:
         g = np.empty(n)
         kernels.soc_gradient(p, x, g)
@@ -60,14 +72,14 @@ def add_process_noise(p, x, dt, q_density, current_std, charge_c, out):
 
 
 @numba.njit(**_JIT)
-def _predict(p, x, pm, i, dt, q_density, current_std, charge_c):
+def _predict(p, fs, x, pm, i, dt):
     """Predict `x` and `pm` in place: `x = f(x)`, `P = F P F' + Q`, symmetrized."""
     n = x.shape[0]
     xp = np.empty(n)
     f = np.empty((n, n))
     kernels.predict(p, x, i, dt, xp, f)
     pp = _sandwich(f, pm)
-    add_process_noise(p, xp, dt, q_density, current_std, charge_c, pp)
+    add_process_noise(p, fs, xp, dt, pp)
     for r in range(n):
         x[r] = xp[r]
         for c in range(n):
@@ -75,20 +87,21 @@ def _predict(p, x, pm, i, dt, q_density, current_std, charge_c):
 
 
 @numba.njit(**_JIT)
-def cc_step(p, x, pm, i, dt, i_out, q_density, current_std, charge_c):
+def cc_step(p, fs, x, pm, i, dt, i_out):
     """Coulomb counting (the model's step, no correction): returns the predicted voltage."""
-    _predict(p, x, pm, i, dt, q_density, current_std, charge_c)
+    _predict(p, fs, x, pm, i, dt)
     kernels.clamp(p, x)
     return kernels.voltage(p, x, i_out)
 
 
 @numba.njit(**_JIT)
-def ekf_step(p, x, pm, i, dt, v, i_out, q_density, current_std, charge_c, r_v2, out):
+def ekf_step(p, fs, x, pm, i, dt, v, i_out, out):
     """EKF predict and Joseph-form update with the voltage `v` measured at `i_out`.
 
     Fills `out` with `(voltage at the posterior, innovation, innovation variance)`.
     """
-    _predict(p, x, pm, i, dt, q_density, current_std, charge_c)
+    _predict(p, fs, x, pm, i, dt)
+    r_v2 = fs[2]
     n = x.shape[0]
     h = np.empty(n)
     v_prior = kernels.measure(p, x, i_out, h)
@@ -200,8 +213,7 @@ def _sigma_points(x, pm, sqrt_c, root, points):
 
 
 @numba.njit(**_JIT)
-def ukf_step(p, x, pm, i, dt, v, i_out, q_density, current_std, charge_c, r_v2, wm, wc, sqrt_c,
-             out):
+def ukf_step(p, fs, x, pm, i, dt, v, i_out, wm, wc, sqrt_c, out):
     """Unscented predict through the model and update with the voltage `v` measured at `i_out`.
 
     `x`, `pm` are updated in place. Fills `out` with `(voltage at the posterior, innovation,
@@ -225,12 +237,13 @@ def ukf_step(p, x, pm, i, dt, v, i_out, q_density, current_std, charge_c, r_v2, 
             dr = points[k, r] - x[r]
             for c in range(n):
                 pp[r, c] += wc[k] * dr * (points[k, c] - x[c])
-    add_process_noise(p, x, dt, q_density, current_std, charge_c, pp)
+    add_process_noise(p, fs, x, dt, pp)
     for r in range(n):
         for c in range(n):
             pm[r, c] = 0.5 * (pp[r, c] + pp[c, r])
     # Redraw the points around the prior so the update sees the process noise too.
     repairs += _sigma_points(x, pm, sqrt_c, root, points)
+    r_v2 = fs[2]
     volts = np.empty(m)
     v_prior = 0.0
     for k in range(m):

@@ -115,12 +115,14 @@ class PrognoserConfig:
 
 def simulate_to_eod(model: BatteryModel, x0: FloatArray, *, power_w: FloatArray | float | None = None,
                     current_a: FloatArray | float | None = None, dt_s: float, horizon_s: float,
-                    v_eod_v: float, soc_floor: float) -> tuple[FloatArray, list[str]]:
+                    v_eod_v: float, soc_floor: float,
+                    max_dt_s: float | None = None) -> tuple[FloatArray, list[str]]:
     """Simulate every state in `x0` (shape `(m, n)`) under a constant load until EOD.
 
     Give exactly one of `power_w` or `current_a` (broadcastable to `(m,)`, discharge positive).
     Returns the time to EOD of each sample (NaN where it is not reached within `horizon_s`), with
     the EOD crossing interpolated within the step, and which criterion ended each sample.
+    Steps of `dt_s`, adaptive up to `max_dt_s` when it is longer (see `run_to_eod`).
     """
     if (power_w is None) == (current_a is None):
         msg = 'give exactly one of power_w or current_a'
@@ -135,7 +137,8 @@ def simulate_to_eod(model: BatteryModel, x0: FloatArray, *, power_w: FloatArray 
     run_to_eod(np.asarray(model.params), np.ascontiguousarray(x),   # type: ignore[attr-defined]
                np.array([math.inf]), np.array([1.0]), np.array([power_w is not None]), 1, True,
                np.ascontiguousarray(load.reshape(m, 1)), float(v_eod_v), float(soc_floor),
-               float(dt_s), float(horizon_s), float(dt_s), time_to_eod, code)
+               float(dt_s), float(horizon_s), float(dt_s if max_dt_s is None else max_dt_s),
+               time_to_eod, code)
     criterion = [CRITERIA[c] for c in code]
     return np.where(np.isfinite(time_to_eod), time_to_eod, np.nan), criterion
 
@@ -145,17 +148,23 @@ class _LoadWindow:
 
     def __init__(self, window_s: float) -> None:
         self.window_s = window_s
-        self._items: deque[tuple[float, float, float]] = deque()  # (t, dt, power)
+        self._t: deque[float] = deque()
+        self._dt: deque[float] = deque()
+        self._p: deque[float] = deque()
         self._energy = 0.0
         self._time = 0.0
 
     def add(self, t_s: float, dt_s: float, power_w: float) -> None:
-        self._items.append((t_s, dt_s, power_w))
+        self._t.append(t_s)
+        self._dt.append(dt_s)
+        self._p.append(power_w)
         self._energy += dt_s * power_w
         self._time += dt_s
-        while self._items and self._items[0][0] <= t_s - self.window_s:
-            _, dt_old, p_old = self._items.popleft()
-            self._energy -= dt_old * p_old
+        limit = t_s - self.window_s
+        while self._t and self._t[0] <= limit:
+            self._t.popleft()
+            dt_old = self._dt.popleft()
+            self._energy -= dt_old * self._p.popleft()
             self._time -= dt_old
 
     @property
@@ -164,10 +173,8 @@ class _LoadWindow:
 
     def history(self) -> tuple[FloatArray, FloatArray]:
         """Times and powers in the window."""
-        if not self._items:
-            return np.zeros(0), np.zeros(0)
-        data = np.asarray(self._items)
-        return data[:, 0], data[:, 2]
+        n = len(self._t)
+        return np.fromiter(self._t, float, n), np.fromiter(self._p, float, n)
 
 
 class Prognoser:
@@ -309,6 +316,7 @@ class Prognoser:
             power = estimate.voltage_v * estimate.current_a
         times, criteria = simulate_to_eod(
             self.model_for(estimate), x, power_w=power, dt_s=self.config.sim_dt_s,
-            horizon_s=self.config.horizon_s, v_eod_v=self.v_eod_v, soc_floor=self.soc_floor)
+            horizon_s=self.config.horizon_s, v_eod_v=self.v_eod_v, soc_floor=self.soc_floor,
+            max_dt_s=self.config.max_dt_s)
         return self._result(estimate, 'voltage_sim_mean_power', times, criteria[0], len(x),
                             future_power_w=power)

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.core import tracker_kernel
+from bhm_nodes.core import filter_kernels, tracker_kernel
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.estimators import Estimator, StepResult, make_estimator
 from bhm_nodes.models import BatteryModel
@@ -50,9 +50,9 @@ class Sample:
     temperature_c: float = math.nan
 
 
-@dataclass(frozen=True)
-class SocEstimate:
-    """The estimator's answer to one sample."""
+class SocEstimate(NamedTuple):
+    """The estimator's answer to one sample (immutable; a named tuple: made at every sample,
+    ten times faster than a frozen dataclass)."""
 
     t_s: float
     soc: float
@@ -186,14 +186,11 @@ class SocTracker:
     def _spec(self) -> FloatArray:
         """The tracker spec of `tracker_kernel` for this battery, options and filter."""
         est: Any = self._estimator
-        tuning = est.tuning
-        n = est.model.n_states
         cfg = self.config
+        fs = filter_kernels.filter_spec(est.tuning, est.model.capacity_ah)
         return np.array([1.0 if est.name == 'ekf' else 0.0, self._v_low, self._v_high,
                          cfg.max_gap_s, cfg.divergence_tau_s, cfg.divergence_nis,
-                         tuning.current_noise_std_a, float(est.model.capacity_ah) * 3600.0,
-                         tuning.voltage_noise_std_v ** 2, float(n),
-                         *tuning.process_noise_density], dtype=float)
+                         float(est.model.n_states), *fs], dtype=float)
 
     def _fast_core(self) -> Any:
         if FastTracker is None or self._estimator.name not in ('ekf', 'cc'):

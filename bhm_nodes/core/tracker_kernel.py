@@ -12,8 +12,7 @@ vector `st` and a spec vector `spec` (float64):
           [7:7+n] state x, [7+n:7+n+n*n] covariance P (row-major)
     spec: [0] filter (1 EKF, 0 Coulomb counting), [1] lowest and [2] highest plausible voltage,
           [3] max gap (s), [4] divergence time constant (s), [5] divergence NIS limit,
-          [6] current noise std (A), [7] charge (C), [8] voltage noise variance (V^2),
-          [9] n, [10:10+n] process noise densities
+          [6] n, [7:] the filter's constants (`filter_kernels.filter_spec`)
     out:  [0] soc, [1] soc std, [2] predicted voltage, [3] innovation, [4] its std,
           [5:5+n] x, [5+n:5+n+n*n] P
 
@@ -35,7 +34,7 @@ OK, NON_FINITE, IMPLAUSIBLE, DUPLICATE, BACKWARDS = 0, 1, 2, 3, 4
 # non-finite result, an SOC outside the caller's band.
 GAP, DIVERGED, NOT_FINITE_RESULT, OUT_OF_BAND = 1, 2, 4, 8
 STATE_HEADER = 7
-SPEC_HEADER = 10
+SPEC_HEADER = 7
 OUT_HEADER = 5
 MEAN_CURRENT_TAU_S = 30.0
 
@@ -90,21 +89,21 @@ def ordinary(p, spec, st, t, v, i, soc_lo, soc_hi, out):
     """
     if st[0] == 0.0 or check(spec, st, t, v, i) != OK:
         return 0
-    n = int(spec[9])
+    n = int(spec[6])
     dt, current, mean_current = begin(st, t, i)
     if dt > spec[3]:
         return 0
     x = st[STATE_HEADER:STATE_HEADER + n].copy()
     pm = st[STATE_HEADER + n:STATE_HEADER + n + n * n].copy().reshape(n, n)
-    q = spec[SPEC_HEADER:SPEC_HEADER + n]
+    fs = spec[SPEC_HEADER:]
     if spec[0] == 1.0:
         res = np.empty(3)
-        filter_kernels.ekf_step(p, x, pm, current, dt, v, i, q, spec[6], spec[7], spec[8], res)
+        filter_kernels.ekf_step(p, fs, x, pm, current, dt, v, i, res)
         v_pred = res[0]
         innovation = res[1]
         innovation_std = math.sqrt(res[2]) if res[2] >= 0.0 else math.nan
     else:
-        v_pred = filter_kernels.cc_step(p, x, pm, current, dt, i, q, spec[6], spec[7])
+        v_pred = filter_kernels.cc_step(p, fs, x, pm, current, dt, i)
         innovation = v - v_pred
         innovation_std = 0.0
     nis, flags = finish(spec, st, dt, innovation, innovation_std)

@@ -12,6 +12,7 @@ are arrays broadcastable to `x.shape[:-1]`. Jacobians have shape `(..., n, n)` (
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Protocol
 
 import numpy as np
@@ -80,13 +81,30 @@ def check_state(x: ArrayLike, n: int) -> FloatArray:
     return arr
 
 
+def _batch(x: FloatArray, *loads: ArrayLike) -> tuple[int, ...]:
+    """The batch shape of states `x` and the loads (currents, time steps) broadcast together."""
+    shapes = [np.shape(v) for v in loads]
+    if all(shape == () for shape in shapes):
+        return x.shape[:-1]
+    return np.broadcast_shapes(x.shape[:-1], *shapes)
+
+
 def _rows(x: FloatArray, batch: tuple[int, ...], n: int) -> FloatArray:
     """The states broadcast to `batch`, as contiguous rows `(m, n)`."""
-    return np.ascontiguousarray(np.broadcast_to(x, batch + (n,)).reshape(-1, n))
+    if x.shape[:-1] != batch:
+        x = np.broadcast_to(x, batch + (n,))
+    return np.ascontiguousarray(x.reshape(-1, n))
 
 
 def _flat(v: ArrayLike, batch: tuple[int, ...]) -> FloatArray:
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), batch).ravel())
+    """A load broadcast to `batch`, as a contiguous vector."""
+    size = math.prod(batch)
+    if np.ndim(v) == 0:
+        return np.full(size, float(v))   # type: ignore[arg-type]
+    arr = np.asarray(v, dtype=float)
+    if arr.shape != batch:
+        arr = np.broadcast_to(arr, batch)
+    return np.ascontiguousarray(arr.reshape(size))
 
 
 def _scalar_or(out: FloatArray, batch: tuple[int, ...]) -> FloatArray:
@@ -104,18 +122,20 @@ class CompiledModel:
 
     @property
     def params(self) -> FloatArray:
-        """The packed parameter vector the kernels take (read-only)."""
+        """The packed parameter vector the kernels take (do not modify it)."""
         return self._params   # type: ignore[attr-defined,no-any-return]
 
     def _set_params(self, params: FloatArray) -> None:
-        params = np.ascontiguousarray(params, dtype=float)
-        params.flags.writeable = False
+        # Left writeable: numba's dispatcher types a read-only array on a slow path (about
+        # 4 us a call). Nothing writes it.
+        params = np.array(params, dtype=float)
         object.__setattr__(self, '_params', params)
+        object.__setattr__(self, '_n', int(kernels.n_states(params)))
 
     @property
     def n_states(self) -> int:
         """Length of the state vector."""
-        return int(kernels.n_states(self.params))
+        return self._n   # type: ignore[attr-defined,no-any-return]
 
     @property
     def capacity_c(self) -> float:
@@ -145,7 +165,7 @@ class CompiledModel:
         """Advance by `dt_s` with the current held constant."""
         n = self.n_states
         x = check_state(x, n)
-        batch = np.broadcast_shapes(x.shape[:-1], np.shape(current_a), np.shape(dt_s))
+        batch = _batch(x, current_a, dt_s)
         rows = _rows(x, batch, n)
         out = np.empty_like(rows)
         kernels.step_rows(self.params, rows, _flat(current_a, batch), _flat(dt_s, batch), out)
@@ -155,7 +175,7 @@ class CompiledModel:
         """Return the terminal voltage."""
         n = self.n_states
         x = check_state(x, n)
-        batch = np.broadcast_shapes(x.shape[:-1], np.shape(current_a))
+        batch = _batch(x, current_a)
         rows = _rows(x, batch, n)
         out = np.empty(rows.shape[0])
         kernels.voltage_rows(self.params, rows, _flat(current_a, batch), out)
@@ -201,7 +221,7 @@ class CompiledModel:
         """Return d step / d x, shape `(..., n, n)`."""
         n = self.n_states
         x = check_state(x, n)
-        batch = np.broadcast_shapes(x.shape[:-1], np.shape(current_a), np.shape(dt_s))
+        batch = _batch(x, current_a, dt_s)
         rows = _rows(x, batch, n)
         out = np.empty((rows.shape[0], n, n))
         kernels.state_jacobian_rows(self.params, rows, _flat(current_a, batch),
@@ -212,7 +232,7 @@ class CompiledModel:
         """Return d voltage / d x, shape `(..., n)`."""
         n = self.n_states
         x = check_state(x, n)
-        batch = np.broadcast_shapes(x.shape[:-1], np.shape(current_a))
+        batch = _batch(x, current_a)
         rows = _rows(x, batch, n)
         out = np.empty_like(rows)
         kernels.output_jacobian_rows(self.params, rows, _flat(current_a, batch), out)
