@@ -196,7 +196,7 @@ class SocTracker:
         if FastTracker is None or self._estimator.name not in ('ekf', 'cc'):
             return None
         est: Any = self._estimator
-        return FastTracker(tracker_kernel.ORDINARY_ADDRESS, est.model.params.tolist(),
+        return FastTracker(tracker_kernel.ordinary_address(), est.model.params.tolist(),
                            self._spec().tolist(), est.model.n_states)
 
     @property

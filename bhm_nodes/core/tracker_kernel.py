@@ -3,7 +3,7 @@ ordinary sample of an EKF or Coulomb counter (see `bhm_nodes.core.tracker`).
 
 `SocTracker` calls `check`, `begin` and `finish` around any estimator's step, and `ordinary`
 for a whole ordinary sample; the estimator node's C sample loop calls `ordinary` through its C
-address (`ORDINARY_ADDRESS`), without Python. All of them read and write one tracker state
+address (`ordinary_address()`), without Python. All of them read and write one tracker state
 vector `st` and a spec vector `spec` (float64):
 
     st:   [0] initialized (a sample was taken), [1] last t (s), [2] last voltage (V),
@@ -20,6 +20,7 @@ See docs/equations.md, Tracker.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numba
@@ -147,7 +148,6 @@ _C_SIGNATURE = types.int32(types.CPointer(types.float64), types.intc,
                            types.float64, types.CPointer(types.float64), types.intc)
 
 
-@numba.cfunc(_C_SIGNATURE, cache=True, nopython=True, nogil=True, error_model='numpy')
 def _ordinary_c(p_ptr, p_len, spec_ptr, spec_len, st_ptr, st_len, t, v, i, soc_lo, soc_hi,
                 out_ptr, out_len):
     """`ordinary` on C arrays (pointer, length): what the C tracker holder and sample loop call."""
@@ -158,6 +158,11 @@ def _ordinary_c(p_ptr, p_len, spec_ptr, spec_len, st_ptr, st_len, t, v, i, soc_l
     return ordinary(p, spec, st, t, v, i, soc_lo, soc_hi, out)
 
 
-# The C address of `ordinary`: int (*)(const double *p, int, const double *spec, int,
-# double *st, int, double t, double v, double i, double soc_lo, double soc_hi, double *out, int).
-ORDINARY_ADDRESS = _ordinary_c.address
+@functools.cache
+def ordinary_address() -> int:
+    """The C address of `ordinary`: `int (*)(const double *p, int, const double *spec, int,
+    double *st, int, double t, double v, double i, double soc_lo, double soc_hi, double *out,
+    int)`. Compiled (or loaded from the cache) on the first call, not at import."""
+    compiled = numba.cfunc(_C_SIGNATURE, cache=True, nopython=True, nogil=True,
+                           error_model='numpy')(_ordinary_c)
+    return int(compiled.address)

@@ -197,7 +197,7 @@ def test_bad_construction_is_refused() -> None:
     est = tracker.estimator
     params = est.model.params.tolist()
     spec = tracker._spec().tolist()
-    address = tracker_module.tracker_kernel.ORDINARY_ADDRESS
+    address = tracker_module.tracker_kernel.ordinary_address()
     cls = tracker_module.FastTracker
     for bad in ((0, params, spec, 2), (address, params, spec, 0), (address, params, spec, 5),
                 (address, ['a'], spec, 2), (address, params, None, 2)):
