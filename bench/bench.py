@@ -271,7 +271,7 @@ def main() -> int:
 
     battery = load_battery(packaged_battery_file())
     recording = read_recording(sample_bag())
-    per_sample = best_of(1, lambda: len(evaluate(recording, battery,
+    per_sample = best_of(3, lambda: len(evaluate(recording, battery,
                                                  EvaluationConfig()).estimates))
     print(f'evaluate_samples_per_s: {1.0 / per_sample:.0f}')
 

@@ -28,7 +28,8 @@
  * voltage_v, discharge_current_a, voltage_pred_v, innovation_v, innovation_std_v, status,
  * status_message, state, covariance)` (tuples of floats), publishing nothing.
  *
- * `loop.set_fast(core, capacity_ah)` gives it the tracker's C step (bhm_nodes.core._fast_tracker):
+ * `loop.set_fast(core, capacity_ah, *conversions.fast_path_conversions())` gives it the tracker's
+ * compiled step (held by bhm_nodes.core._fast_tracker), the health table and the current's sign:
  * each sample goes to it first, without Python, and only the samples it declines go to the
  * callback. The callback's node keeps the loop told of what the outputs need of it:
  * `set_soc_level(level, lo, hi)` (a sample whose SOC leaves [lo, hi) goes to the callback, which
@@ -56,6 +57,8 @@
 #include <bhm_msgs/msg/soc_estimate.h>
 
 #include "fast_tracker_api.h"
+
+#define HEALTH_LEVELS 3   /* warning levels ok, low, critical: conversions.WARNING_LEVELS */
 
 typedef struct {
   PyObject_HEAD
@@ -94,6 +97,8 @@ typedef struct {
   int rul_level;
   double rul_until_s;
   double capacity_ah;
+  uint8_t health[HEALTH_LEVELS * 256];   /* conversions.fast_path_conversions */
+  double discharge_sign;
   unsigned long long n_fast;
   double last_fast_s;
 } SampleLoop;
@@ -393,14 +398,10 @@ static double monotonic_s(void) {
   return (double)((long long)now.tv_sec * 1000000000LL + now.tv_nsec) / 1e9;
 }
 
-/* conversions.power_supply_health */
-static uint8_t power_supply_health(int level, int source) {
-  if (source != sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_UNKNOWN &&
-      source != sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_GOOD)
-    return (uint8_t)source;
-  if (level >= 2) return sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_DEAD;
-  if (level == 1) return sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_UNSPEC_FAILURE;
-  return sensor_msgs__msg__BatteryState__POWER_SUPPLY_HEALTH_GOOD;
+/* conversions.power_supply_health, through the table it made (set_fast) */
+static uint8_t power_supply_health(const SampleLoop *self, int level, int source) {
+  level = level < 0 ? 0 : level >= HEALTH_LEVELS ? HEALTH_LEVELS - 1 : level;
+  return self->health[level * 256 + (source & 0xff)];
 }
 
 /* Python's min(max(v, 0.0), 1.0) */
@@ -441,7 +442,7 @@ static int fill_fast_outputs(SampleLoop *self, const bhm_fast_result *res, doubl
   st->capacity = (float)cap;
   st->charge = (float)(soc * cap);
   st->design_capacity = isnan(in->design_capacity) ? (float)cap : in->design_capacity;
-  st->power_supply_health = power_supply_health(level, (int)in->power_supply_health);
+  st->power_supply_health = power_supply_health(self, level, (int)in->power_supply_health);
   return 1;
 }
 
@@ -454,7 +455,7 @@ static int fast_sample(SampleLoop *self) {
   if (self->fast_core) {
     /* The numbers on_sample would get: conversions.sample_from_numbers */
     double t = (double)in->header.stamp.sec + 1e-9 * (double)in->header.stamp.nanosec;
-    double v = (double)in->voltage, i = -(double)in->current;
+    double v = (double)in->voltage, i = self->discharge_sign * (double)in->current;
     bhm_fast_result res;
     done = self->fast_api->step(self->fast_core, t, v, i, self->soc_lo, self->soc_hi, &res);
     if (done) {
@@ -619,7 +620,7 @@ static PyObject *SampleLoop_start(SampleLoop *self, PyObject *Py_UNUSED(ignored)
 }
 
 static void swap_fast_core(SampleLoop *self, PyObject *core, const bhm_fast_api *api,
-                           double capacity_ah);
+                           double capacity_ah, const uint8_t *health, double discharge_sign);
 
 static void stop_thread(SampleLoop *self) {
   if (!self->running) return;
@@ -641,7 +642,7 @@ static void stop_thread(SampleLoop *self) {
 static PyObject *SampleLoop_close(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
   stop_thread(self);
   release(self);
-  swap_fast_core(self, NULL, NULL, 0.0);
+  swap_fast_core(self, NULL, NULL, 0.0, NULL, 0.0);
   Py_RETURN_NONE;
 }
 
@@ -665,42 +666,62 @@ static const bhm_fast_api *fast_api(void) {
 
 /* Swap the fast core (a new reference or NULL); the old one is released after the swap. */
 static void swap_fast_core(SampleLoop *self, PyObject *core, const bhm_fast_api *api,
-                           double capacity_ah) {
+                           double capacity_ah, const uint8_t *health, double discharge_sign) {
   pthread_mutex_lock(&self->fast_mutex);
   PyObject *old = self->fast_core;
   self->fast_core = core;
   self->fast_api = api;
-  if (core) self->capacity_ah = capacity_ah;
+  if (core) {
+    self->capacity_ah = capacity_ah;
+    memcpy(self->health, health, sizeof self->health);
+    self->discharge_sign = discharge_sign;
+  }
   pthread_mutex_unlock(&self->fast_mutex);
   Py_XDECREF(old);
 }
 
 static PyObject *SampleLoop_set_fast(SampleLoop *self, PyObject *args) {
   PyObject *core;
-  double capacity_ah = NAN;
-  if (!PyArg_ParseTuple(args, "O|d", &core, &capacity_ah)) return NULL;
+  double capacity_ah = NAN, discharge_sign = NAN;
+  Py_buffer health = {0};
+  if (!PyArg_ParseTuple(args, "O|dy*d", &core, &capacity_ah, &health, &discharge_sign))
+    return NULL;
+  PyObject *result = NULL;
   if (self->kind != KIND_SAMPLE) {
     PyErr_SetString(PyExc_TypeError, "only a SampleLoop has a fast path");
-    return NULL;
+    goto done;
   }
   if (core == Py_None) {
-    swap_fast_core(self, NULL, NULL, 0.0);
-    Py_RETURN_NONE;
+    swap_fast_core(self, NULL, NULL, 0.0, NULL, 0.0);
+    result = Py_None;
+    Py_INCREF(result);
+    goto done;
   }
   const bhm_fast_api *api = fast_api();
-  if (!api) return NULL;
+  if (!api) goto done;
   if (!PyObject_TypeCheck(core, api->type)) {
     PyErr_Format(PyExc_TypeError, "core must be a %s, got %s", api->type->tp_name,
                  Py_TYPE(core)->tp_name);
-    return NULL;
+    goto done;
   }
   if (!(isfinite(capacity_ah) && capacity_ah > 0)) {
     PyErr_SetString(PyExc_ValueError, "capacity_ah must be a positive number");
-    return NULL;
+    goto done;
+  }
+  if (!health.buf || health.len != HEALTH_LEVELS * 256 ||
+      !(discharge_sign == 1.0 || discharge_sign == -1.0)) {
+    PyErr_SetString(PyExc_ValueError,
+                    "set_fast needs conversions.fast_path_conversions(): the health table "
+                    "(768 bytes) and the discharge sign (+1 or -1)");
+    goto done;
   }
   Py_INCREF(core);
-  swap_fast_core(self, core, api, capacity_ah);
-  Py_RETURN_NONE;
+  swap_fast_core(self, core, api, capacity_ah, (const uint8_t *)health.buf, discharge_sign);
+  result = Py_None;
+  Py_INCREF(result);
+done:
+  if (health.buf) PyBuffer_Release(&health);
+  return result;
 }
 
 static PyObject *SampleLoop_set_soc_level(SampleLoop *self, PyObject *args) {
@@ -751,7 +772,7 @@ static PyObject *SampleLoop_new(PyTypeObject *type, PyObject *args, PyObject *kw
 static void SampleLoop_dealloc(SampleLoop *self) {
   stop_thread(self);
   release(self);
-  swap_fast_core(self, NULL, NULL, 0.0);
+  swap_fast_core(self, NULL, NULL, 0.0, NULL, 0.0);
   pthread_cond_destroy(&self->cond);
   pthread_mutex_destroy(&self->mutex);
   pthread_mutex_destroy(&self->fast_mutex);
@@ -784,7 +805,8 @@ static PyMethodDef SampleLoop_methods[] = {
     {"counts", (PyCFunction)SampleLoop_counts, METH_NOARGS,
      "Samples taken, samples published, errors, samples through the fast path so far."},
     {"set_fast", (PyCFunction)SampleLoop_set_fast, METH_VARARGS,
-     "set_fast(core, capacity_ah): samples go to the FastTracker `core` first (None: none)."},
+     "set_fast(core, capacity_ah, health_table, discharge_sign): samples go to the FastTracker "
+     "`core` first (None: none); the table and sign are conversions.fast_path_conversions()."},
     {"set_soc_level", (PyCFunction)SampleLoop_set_soc_level, METH_VARARGS,
      "set_soc_level(level, lo, hi): the node's SOC level, kept while the SOC is in [lo, hi)."},
     {"set_rul_warning", (PyCFunction)SampleLoop_set_rul_warning, METH_VARARGS,

@@ -46,6 +46,11 @@ def _sec_nanosec(t_s: float) -> tuple[int, int]:
     return sec, min(int(round((t_s - sec) * 1e9)), 999_999_999)
 
 
+# BatteryState's current is negative when discharging; the core's is positive: the one place
+# that says so (the estimator's C sample loop takes it from here too, `fast_path_conversions`).
+DISCHARGE_SIGN = -1.0
+
+
 def sample_from_battery_state(msg: BatteryState) -> Sample:
     """Core sample from a BatteryState: current sign flipped to discharge positive."""
     stamp = msg.header.stamp
@@ -57,7 +62,7 @@ def sample_from_numbers(sec: int, nanosec: int, voltage: float, current: float,
                         temperature: float) -> Sample:
     """Core sample from a BatteryState's stamp and numbers as they are (ROS current sign)."""
     return Sample(t_s=stamp_s(sec, nanosec), voltage_v=float(voltage),
-                  current_a=-float(current), temperature_c=float(temperature))
+                  current_a=DISCHARGE_SIGN * float(current), temperature_c=float(temperature))
 
 
 def battery_state_from_sample(sample: Sample, *, frame_id: str = '') -> BatteryState:
@@ -174,6 +179,18 @@ def power_supply_health(warning_level: int, source_health: int) -> int:
     if warning_level == 1:
         return BatteryState.POWER_SUPPLY_HEALTH_UNSPEC_FAILURE
     return BatteryState.POWER_SUPPLY_HEALTH_GOOD
+
+
+WARNING_LEVELS = 3   # ok, low, critical
+
+
+def fast_path_conversions() -> tuple[bytes, float]:
+    """What the estimator's C sample loop needs of this module: `power_supply_health` as a
+    table (byte `level * 256 + source_health`, for the warning levels 0..2 and every source
+    health), and the sign that turns a BatteryState current into a discharge current."""
+    table = bytes(power_supply_health(level, source) for level in range(WARNING_LEVELS)
+                  for source in range(256))
+    return table, DISCHARGE_SIGN
 
 
 def output_battery_state(source: BatteryState, est: SocEstimate, *,

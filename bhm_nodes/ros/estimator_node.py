@@ -149,7 +149,7 @@ class EstimatorNode(Node):
             self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
         core = self.tracker.core
         if core is not None:   # all told before the first sample
-            loop.set_fast(core, self.battery.capacity_ah)
+            loop.set_fast(core, self.battery.capacity_ah, *conv.fast_path_conversions())
             loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
             loop.set_rul_warning(0, -math.inf)
             self.fast_core = core

@@ -21,6 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import BatteryState
 
+from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import OUTPUT_QOS, SENSOR_QOS
 from bhm_nodes.ros.common import qos_numbers as qos
 
@@ -266,13 +267,17 @@ def test_the_fast_path_takes_ordinary_samples_and_carries_the_warnings(node: Nod
                                    'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
                                    'thevenin', 'ekf', ['soc', 'up_v'])
     with pytest.raises(TypeError, match='FastTracker'):
-        loop.set_fast(object(), 5.0)
+        loop.set_fast(object(), 5.0, *conv.fast_path_conversions())
     with pytest.raises(ValueError, match='capacity'):
-        loop.set_fast(tracker.core, 0.0)
+        loop.set_fast(tracker.core, 0.0, *conv.fast_path_conversions())
+    table, sign = conv.fast_path_conversions()
+    for bad in ((table[:10], sign), (table, 0.5)):
+        with pytest.raises(ValueError, match='fast_path_conversions'):
+            loop.set_fast(tracker.core, battery.capacity_ah, *bad)
     v0 = float(battery.model.voltage(battery.model.initial_state(0.8), 10.0))
     tracker.update(Sample(1000.0, v0, 10.0))   # the first sample: the state goes to C
     assert tracker.core.active
-    loop.set_fast(tracker.core, battery.capacity_ah)
+    loop.set_fast(tracker.core, battery.capacity_ah, *conv.fast_path_conversions())
     loop.set_soc_level(0, 0.5, math.inf)
     got: dict[str, list[Any]] = {'soc': [], 'state': []}
     keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
