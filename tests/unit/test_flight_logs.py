@@ -643,7 +643,7 @@ def test_tarot_flight_from_a_dataflash_log(tmp_path: Path,
     assert rec.time_s == pytest.approx(rows[:, 0] * 1e-6, abs=1e-9)   # boot time, 1340 s on
     assert rec.voltage_v == pytest.approx(rows[:, 1], abs=1e-5)
     assert rec.current_a == pytest.approx(rows[:, 3], abs=1e-5)
-    assert rec.current_a.mean() == pytest.approx(50.9, abs=0.1)        # the README's figure
+    assert rec.current_a.mean() == pytest.approx(50.9, abs=0.1)        # the flight's mean current
     # Temp is 0 throughout (no sensor); CurrTot agrees with the integrated current (0.3 %).
     assert rec.warnings == ['BAT: the temperature is 0 in every sample, taken as no sensor']
     out = tmp_path / 'ev'
@@ -654,8 +654,8 @@ def test_tarot_flight_from_a_dataflash_log(tmp_path: Path,
     with (out / 'estimates.csv').open(newline='', encoding='utf-8') as handle:
         soc = np.array([float(r['soc']) for r in csv.DictReader(handle)])
     assert soc.size == 4289
-    # Against ArduPilot's own coulomb count from the rested start (22 Ah assumed, as the
-    # README); measured: RMSE 2.1 %, -0.3 % at the end, at most 4.6 % (the EKF; the CSV of
+    # Against ArduPilot's own coulomb count from the rested start (22 Ah assumed, the pack's
+    # rating); measured: RMSE 2.1 %, -0.3 % at the end, at most 4.6 % (the EKF; the CSV of
     # the same flight gives the same).
     ref = soc[0] - (rows[:, 4] - rows[0, 4]) / 22000.0
     assert float(np.sqrt(np.mean((soc - ref) ** 2))) < 0.04
