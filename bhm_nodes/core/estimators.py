@@ -99,6 +99,16 @@ class _Estimator:
                                          float(dt_s), q)
         return q
 
+    def _prepare(self) -> None:
+        """`x` and `p` as the compiled steps update them: writable contiguous float arrays
+        (a caller may have assigned any array)."""
+        if not (self.x.flags.c_contiguous and self.x.dtype == np.float64
+                and self.x.flags.writeable):
+            self.x = np.array(self.x, dtype=float)
+        if not (self.p.flags.c_contiguous and self.p.dtype == np.float64
+                and self.p.flags.writeable):
+            self.p = np.array(self.p, dtype=float)
+
     def step(self, dt_s: float, current_a: float, voltage_v: float,
              output_current_a: float | None = None) -> StepResult:
         """Propagate over `dt_s` with `current_a`, then correct with `voltage_v`.
@@ -128,14 +138,6 @@ class _CompiledFilter(_Estimator):
         """Take a state and covariance as `float_state` gives them."""
         self.x = np.array(x, dtype=float)
         self.p = np.array(p, dtype=float)
-
-    def _prepare(self) -> None:
-        if not (self.x.flags.c_contiguous and self.x.dtype == np.float64
-                and self.x.flags.writeable):
-            self.x = np.array(self.x, dtype=float)
-        if not (self.p.flags.c_contiguous and self.p.dtype == np.float64
-                and self.p.flags.writeable):
-            self.p = np.array(self.p, dtype=float)
 
 
 class CoulombCounter(_CompiledFilter):
@@ -238,8 +240,7 @@ class UnscentedKalmanFilter(_Estimator):
         """Unscented predict through the model, unscented update with the voltage."""
         current_a, dt_s = float(current_a), float(dt_s)
         i_out = current_a if output_current_a is None else float(output_current_a)
-        self.x = np.array(self.x, dtype=float)
-        self.p = np.array(self.p, dtype=float)
+        self._prepare()
         out = self._out
         self.repairs += int(filter_kernels.ukf_step(
             self._params, self._fs, self.x, self.p, current_a, dt_s, float(voltage_v), i_out,

@@ -235,7 +235,11 @@ class SocTracker:
     def check(self, sample: Sample) -> tuple[str, str]:
         """Return `(kind, reason)` of why `sample` cannot be used, or `('', '')` when it can."""
         self._take_from_core()
-        code = tracker_kernel.check(self._kernel_spec, self._state(), float(sample.t_s),
+        return self._check(sample, self._state())
+
+    def _check(self, sample: Sample, state: FloatArray) -> tuple[str, str]:
+        """`check` against the header `state` of `_state()`."""
+        code = tracker_kernel.check(self._kernel_spec, state, float(sample.t_s),
                                     float(sample.voltage_v), float(sample.current_a))
         if code == tracker_kernel.OK:
             return '', ''
@@ -284,7 +288,9 @@ class SocTracker:
 
     def _update(self, sample: Sample) -> SocEstimate | Skipped:
         """`update` on the Python path."""
-        kind, reason = self.check(sample)
+        self._take_from_core()
+        state = self._state()
+        kind, reason = self._check(sample, state)
         if kind:
             return Skipped(sample.t_s, reason, kind)
         model = self.model
@@ -298,7 +304,6 @@ class SocTracker:
             else:
                 x0 = model.initial_state(self.config.initial_soc)
             return self._initialize(sample, x0, STATUS_OK, '')
-        state = self._state()
         dt, current, self._mean_current = tracker_kernel.begin(
             state, float(sample.t_s), float(sample.current_a))
         result = est.step(dt, current, sample.voltage_v, sample.current_a)

@@ -76,11 +76,6 @@ def source(p, x):
 
 
 @numba.njit(**_JIT)
-def voltage(p, x, i):
-    return source(p, x)[0]
-
-
-@numba.njit(**_JIT)
 def step(p, x, i, dt, out):
     qb, qcp, qcs = x[0], x[1], x[2]
     s = soc(p, x)
@@ -115,7 +110,7 @@ def _output_gradient(p, x, h):
 @numba.njit(**_JIT)
 def measure(p, x, i, h):
     _output_gradient(p, x, h)
-    return voltage(p, x, i)
+    return source(p, x)[0]   # no ohmic term: the voltage does not depend on the current
 
 
 @numba.njit(**_JIT)

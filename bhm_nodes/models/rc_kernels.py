@@ -118,16 +118,11 @@ def source(p, x):
 
 
 @numba.njit(**_JIT)
-def voltage(p, x, i):
-    e, r0 = source(p, x)
-    return e - r0 * i
-
-
-@numba.njit(**_JIT)
 def measure(p, x, i, h):
     n = int(p[1])
     s = x[0]
     h[0] = ocv_slope(p, s) - i * _param_slope(p, 0, s)
     for j in range(1, n + 1):
         h[j] = -1.0
-    return voltage(p, x, i)
+    e, r0 = source(p, x)
+    return e - r0 * i

@@ -2,8 +2,7 @@
 each taking only its battery's messages, while the two batteries' messages interleave."""
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import pytest
 from bhm_msgs.msg import SocEstimate
@@ -20,20 +19,6 @@ from .checkout_nodes import Processes, wait_for
 
 N = 150                 # samples of each battery, 10 Hz each
 BATTERIES = {'id0': (0.9, 12.0), 'id1': (0.4, 5.0)}   # location: (initial SOC, current A)
-
-
-@pytest.fixture
-def procs(private_ros: None, tmp_path: Path) -> Iterator[Processes]:
-    p = Processes(tmp_path)
-    yield p
-    p.stop_all()
-
-
-@pytest.fixture
-def probe(private_ros: None) -> Iterator[Probe]:
-    p = Probe()
-    yield p
-    p.close()
 
 
 def interleaved() -> tuple[list[BatteryState], dict[str, list[float]]]:

@@ -5,7 +5,6 @@ estimates, malformed bytes, unknown ids, other systems) is counted and survived.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any, Iterator
 
 import pytest
@@ -23,20 +22,6 @@ from tests.integration.conftest import Probe
 from .checkout_nodes import MavlinkSocket, Processes, free_udp_port, wait_for
 
 UNKNOWN_CELLS = [65535] * 10
-
-
-@pytest.fixture
-def procs(private_ros: None, tmp_path: Path) -> Iterator[Processes]:
-    p = Processes(tmp_path)
-    yield p
-    p.stop_all()
-
-
-@pytest.fixture
-def probe(private_ros: None) -> Iterator[Probe]:
-    p = Probe()
-    yield p
-    p.close()
 
 
 @pytest.fixture
