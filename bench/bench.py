@@ -46,9 +46,9 @@ from bhm_nodes.models import BatteryModel, NasaCircuitModel
 from bhm_nodes.core.prediction import predict_unscented
 from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import Sample, SocEstimate, SocTracker, TrackerConfig
-from bhm_nodes.evaluate import EvaluationConfig, evaluate
-from bhm_nodes.io import read_recording
-from bhm_nodes.paths import packaged_battery_file, sample_bag
+from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
+from bhm_nodes.recordings.recording import read_recording
+from bhm_nodes.config.share import packaged_battery_file, sample_bag
 
 
 def best_interleaved(repeats: int, fns: dict[str, Callable[[], int]]) -> dict[str, float]:

@@ -83,7 +83,7 @@ def _profiles(n_batteries: int, rate_hz: float, n_samples: int) -> list[tuple[An
     """Voltage and current (ROS sign) of each battery, one value per sample, from the model."""
     from bhm_nodes.core.battery import load_battery
     from bhm_nodes.models import simulate
-    from bhm_nodes.paths import packaged_battery_file
+    from bhm_nodes.config.share import packaged_battery_file
 
     battery = load_battery(packaged_battery_file())
     model = battery.model

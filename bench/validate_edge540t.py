@@ -4,7 +4,7 @@ The truth is the battery file's own model (`config/battery_paper002_edge540t.yam
 flying paper 002's flight plan (`config/missions/paper002_edge540t_flight_plan.yaml`: phases
 1-4, then phase 4's power until EOD, the "had it kept flying" case whose EOD the paper puts at
 1410 - 193 = 1217 s), with a power that wanders around the plan and noisy sensors. The product
-path then runs over that recording through `bhm_nodes.evaluate` (the library of
+path then runs over that recording through `bhm_nodes.evaluation.offline` (the library of
 `bhm-evaluate`): the UKF, and a prediction every 60 s by paper 002's unscented predictor
 (the UKF's state sigma points x the plan's U(0.7, 1.3) load points), beside paper 002's
 baseline, the model under the mean power of the last 100 s (`voltage_sim_mean_power`).
@@ -31,13 +31,13 @@ import numpy as np
 
 from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.flight_plan import FlightPlan, KIND_POWER, load_flight_plan
-from bhm_nodes.core.metrics import first_crossing
+from bhm_nodes.evaluation.metrics import first_crossing
 from bhm_nodes.models import simulate
 from bhm_nodes.core.prediction import EodDistribution
 from bhm_nodes.core.prognostics import PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
-from bhm_nodes.evaluate import Evaluation, EvaluationConfig, evaluate
-from bhm_nodes.io import Recording
+from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate
+from bhm_nodes.recordings.recording import Recording
 
 ROOT = Path(__file__).resolve().parents[1]
 BATTERY = ROOT / 'config' / 'battery_paper002_edge540t.yaml'

@@ -27,7 +27,7 @@ from bhm_nodes.identify.hppc import (
 from bhm_nodes.identify.ocv_fit import OcvShape, slow_branch
 from bhm_nodes.identify.plot import plot_identification
 from bhm_nodes.identify.readers import read_arbin, read_test_file
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 from bhm_nodes.sim.pybamm_cell import (
     PybammCell, delivered_ah, drone_steps, hppc_steps, pybamm_cell, run_experiment, slow_steps)
 from bhm_nodes.tools.identify import write_battery_yaml

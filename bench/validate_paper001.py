@@ -7,7 +7,7 @@ product's pieces:
 
     flight plan (config/missions/paper001_*.yaml) -> power per fine step -> truth simulation
     (power solved for the current at every step) -> sensor samples with noise -> CSV recording
-    with soc_true -> `bhm_nodes.evaluate.evaluate` (what `bhm-evaluate --compare cc,ekf,ukf
+    with soc_true -> `bhm_nodes.evaluation.offline.evaluate` (what `bhm-evaluate --compare cc,ekf,ukf
     --initial-soc 1.0` runs) for each estimator.
 
 Truths (the estimator always runs config/battery_paper001_uav.yaml):
@@ -49,8 +49,8 @@ from bhm_nodes.core.flight_plan import FlightPlan, load_flight_plan
 from bhm_nodes.models import Rc2Model, simulate
 from bhm_nodes.core.prognostics import PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
-from bhm_nodes.evaluate import EvaluationConfig, evaluate
-from bhm_nodes.io import read_recording
+from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
+from bhm_nodes.recordings.recording import read_recording
 from bhm_nodes.sim.truth import TruthCell, simulate_power, truth_ocv
 
 FloatArray = NDArray[np.float64]

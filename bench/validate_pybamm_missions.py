@@ -3,7 +3,7 @@
 A PyBaMM DFN cell (lumped thermal) runs its own HPPC test; `bhm-identify` turns it into an rc2
 battery file for a `--series` x `--parallel` pack of that cell. `bhm-simulate --truth pybamm`
 flies a mission of config/missions on that pack, with sensor noise and a current bias. Then,
-through the same core as `bhm-evaluate` (`bhm_nodes.evaluate.evaluate`):
+through the same core as `bhm-evaluate` (`bhm_nodes.evaluation.offline.evaluate`):
 
 (a) SOC: cc, ekf and ukf started 10 % below the true SOC; SOC RMSE over the flight
     (target <= 1 % for the ukf);
@@ -34,13 +34,13 @@ import numpy as np
 
 os.environ.setdefault('PYBAMM_DISABLE_TELEMETRY', '1')
 
-from bhm_nodes.core import prognostic_metrics as pm  # noqa: E402
+from bhm_nodes.evaluation import metrics as pm  # noqa: E402
 from bhm_nodes.core.battery import Battery, load_battery  # noqa: E402
 from bhm_nodes.core.flight_plan import FlightPlan, load_flight_plan  # noqa: E402
 from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig  # noqa: E402
 from bhm_nodes.core.tracker import TrackerConfig  # noqa: E402
-from bhm_nodes.evaluate import Evaluation, EvaluationConfig, evaluate  # noqa: E402
-from bhm_nodes.io import TRUTH_TOPIC, Recording, read_recording, typestore  # noqa: E402
+from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate  # noqa: E402
+from bhm_nodes.recordings.recording import TRUTH_TOPIC, Recording, read_recording, typestore  # noqa: E402
 from bhm_nodes.sim.mission import fly_battery  # noqa: E402
 from bhm_nodes.sim.pybamm_cell import (  # noqa: E402
     DEFAULT_HEAT_TRANSFER_W_M2K, hppc_steps, pybamm_cell, run_experiment, slow_steps)

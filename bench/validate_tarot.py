@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.models import TheveninModel, simulate
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 
 FloatArray = NDArray[np.float64]
 

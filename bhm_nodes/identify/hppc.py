@@ -42,7 +42,7 @@ from bhm_nodes.identify.segment import (
     CHARGE, CUT_TOL_V, DISCHARGE, REST, CapacityRun, HppcError, Pulse, Segment, SegmentConfig,
     capacity_runs, check_current_sign, check_samples, find_pulses, full_charges, group_levels,
     rest_end_voltages, segment_record, soc_trace, thresholds)
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 
 FloatArray = NDArray[np.float64]
 

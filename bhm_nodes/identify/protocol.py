@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.models import BatteryModel
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 
 FloatArray = NDArray[np.float64]
 

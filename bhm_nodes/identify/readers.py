@@ -1,6 +1,6 @@
 """Reading HPPC and OCV test files: the recording formats (docs/formats.md) and Arbin/BTC cycler exports.
 
-`read_test_file` accepts what `bhm_nodes.io.read_recording` reads (a CSV with `time_s, voltage_v,
+`read_test_file` accepts what `bhm_nodes.recordings.recording.read_recording` reads (a CSV with `time_s, voltage_v,
 current_a`, a rosbag2 with `BatteryState`, a PX4 ULog or an ArduPilot DataFlash log, see
 `bhm_nodes.recordings`) and the Arbin time-series export used by the Oxford Brookes Battery Testing
 Consortium (`*_Wb_1.CSV`: `Test_Time(s)`, `Current(A)` negative when discharging, `Voltage(V)`,
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.io import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
+from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
 from bhm_nodes.recordings.flight_logs import LOG_FORMATS, detect_log_format, read_flight_log
 
 FloatArray = NDArray[np.float64]

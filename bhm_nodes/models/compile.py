@@ -19,7 +19,7 @@ from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan
 from bhm_nodes.core.prediction import predict_unscented
 from bhm_nodes.core.prognostics import simulate_to_eod
 from bhm_nodes.models import current_for_power, simulate
-from bhm_nodes.paths import share_file
+from bhm_nodes.config.share import share_file
 
 PRESETS = ('battery_paper000_6s.yaml', 'battery_paper001_uav.yaml',
            'battery_paper002_edge540t.yaml')

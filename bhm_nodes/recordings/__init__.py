@@ -1,6 +1,6 @@
 """Recordings from autopilot flight logs (PX4 ULog, ArduPilot DataFlash), without ROS.
 
-`bhm_nodes.io.read_recording` dispatches here when a file's first bytes are a flight log's, so
+`bhm_nodes.recordings.recording.read_recording` dispatches here when a file's first bytes are a flight log's, so
 every tool that reads recordings reads logs too.
 """
 from bhm_nodes.recordings.flight_logs import (

@@ -40,7 +40,7 @@ from typing import Any, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.io import Recording, RecordingError
+from bhm_nodes.recordings.recording import Recording, RecordingError
 
 FloatArray = NDArray[np.float64]
 

@@ -24,8 +24,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from bhm_nodes.core.alerts import RUL_STATISTICS, BatteryWarnings, Thresholds, WarningConfig
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.flight_plan import FlightPlanError
-from bhm_nodes.io import RecordingError
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.recordings.recording import RecordingError
+from bhm_nodes.config.share import packaged_battery_file
 
 # Sensor input: best effort is compatible with best-effort (MAVROS) and reliable publishers.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,

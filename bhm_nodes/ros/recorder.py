@@ -24,7 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from bhm_nodes.io import RecordingError, typestore
+from bhm_nodes.recordings.recording import RecordingError, typestore
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, ConfigError, Param, check_executor, declare,
                                   make_executor)
 

@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.tracker import Sample
-from bhm_nodes.io import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC, TRUTH_TOPIC, Recording,
+from bhm_nodes.recordings.recording import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC, TRUTH_TOPIC, Recording,
                           RecordingError, read_csv, typestore)
 from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
 from bhm_nodes.ros import conversions as conv

@@ -3,7 +3,7 @@
 The bag holds `/battery/state` (what the sensor measured) and `/truth/battery_state` (the truth,
 `percentage` = true SOC), both `sensor_msgs/BatteryState` with the ROS sign convention (negative
 current = discharging), stamped `START_NS` + the flight time. `sensor_replay` plays it and
-`bhm_nodes.io.read_recording` reads it back. The CSV has the recording columns (docs/formats.md:
+`bhm_nodes.recordings.recording.read_recording` reads it back. The CSV has the recording columns (docs/formats.md:
 `time_s, voltage_v, current_a` discharge positive, `temperature_c`, `soc_true`) and the true
 voltage and current as extra columns, which the readers ignore. Uses rosbags, no ROS.
 """
@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from bhm_nodes.io import BATTERY_STATE, DEFAULT_TOPIC, TRUTH_TOPIC, typestore
+from bhm_nodes.recordings.recording import BATTERY_STATE, DEFAULT_TOPIC, TRUTH_TOPIC, typestore
 
 FloatArray = NDArray[np.float64]
 

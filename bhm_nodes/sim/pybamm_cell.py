@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 from bhm_nodes.sim.mission import (
     SimulationError, TruthFlight, check_after_eod, check_flight_inputs, flown_legs)
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
-from bhm_nodes.io import RecordingError
-from bhm_nodes.paths import packaged_battery_file, share_file
-from bhm_nodes.run_summary import summarize_bag
+from bhm_nodes.recordings.recording import RecordingError
+from bhm_nodes.config.share import packaged_battery_file, share_file
+from bhm_nodes.evaluation.bag_summary import summarize_bag
 from bhm_nodes.tools.launch import DescriptionError, load_description, run
 
 

@@ -33,9 +33,9 @@ from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prognostics import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
-from bhm_nodes.evaluate import Evaluation, EvaluationConfig, evaluate, point_eod_s
-from bhm_nodes.io import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate, point_eod_s
+from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
+from bhm_nodes.config.share import packaged_battery_file
 
 
 def write_estimates(path: Path, ev: Evaluation, state_names: tuple[str, ...]) -> None:

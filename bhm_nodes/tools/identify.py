@@ -29,7 +29,7 @@ from bhm_nodes.identify.hppc import (
 from bhm_nodes.identify.ocv_fit import slow_branch
 from bhm_nodes.identify.readers import FORMATS, read_test_file
 from bhm_nodes.identify.segment import HppcError, SegmentConfig
-from bhm_nodes.io import CURRENT_SIGNS, DEFAULT_TOPIC, RecordingError
+from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, RecordingError
 from bhm_nodes.tools.cli import run_cli
 
 PROG = 'bhm-identify'

@@ -41,7 +41,7 @@ from typing import Any, TextIO
 
 import yaml
 
-from bhm_nodes.paths import share_file
+from bhm_nodes.config.share import share_file
 
 ON_EXIT = ('fail', 'shutdown', 'restart', 'ignore')
 STOP_TIMEOUT_S = 5.0

@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.sim.flight import Multirotor, power_profile
 from bhm_nodes.sim.output import SimulatedRecording, write_bag as write_simulated_bag
 from bhm_nodes.sim.truth import TruthCell, simulate_power

@@ -16,7 +16,7 @@ SUBNET (the default when unset) to see nodes on another machine. On a terminal t
 refreshes in place; with `--plain`, or when stdout is not a terminal, one block is printed per
 refresh. Exit 0 at the end or on Ctrl-C; with `--once`, 1 if no battery sent data in time.
 
-The view model and the rendering are `bhm_nodes.monitor_view` (no ROS); this module converts
+The view model and the rendering are `bhm_nodes.ground_station.view` (no ROS); this module converts
 messages and manages subscriptions whose QoS follows the publishers of each topic.
 """
 from __future__ import annotations
@@ -39,7 +39,7 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import BatteryState
 
 from bhm_msgs.msg import EodPrediction, SocEstimate
-from bhm_nodes.monitor_view import (DiagnosticReading, EodReading, MonitorState, PublisherQos,
+from bhm_nodes.ground_station.view import (DiagnosticReading, EodReading, MonitorState, PublisherQos,
                                     SocReading, StateReading, accepts, battery_from_topic,
                                     battery_key, render, subscription_qos)
 from bhm_nodes.ros import conversions as conv

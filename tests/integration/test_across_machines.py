@@ -30,7 +30,7 @@ from typing import Any, Iterator
 
 import pytest
 
-from bhm_nodes.paths import sample_bag
+from bhm_nodes.config.share import sample_bag
 
 from . import conftest
 from .conftest import BIN

@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.core.tracker import SKIP_KINDS
-from bhm_nodes.paths import packaged_battery_file, sample_bag
+from bhm_nodes.config.share import packaged_battery_file, sample_bag
 
 from .conftest import BIN, Graph, Probe
 

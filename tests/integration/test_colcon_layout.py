@@ -134,7 +134,7 @@ def test_the_install_space_has_the_ament_python_layout(workspace: Workspace) -> 
 
 
 def test_the_sourced_install_imports_both_packages_from_itself(workspace: Workspace) -> None:
-    code = ('import bhm_msgs.msg, bhm_nodes.ros.estimator_node as node, bhm_nodes.paths as paths\n'
+    code = ('import bhm_msgs.msg, bhm_nodes.ros.estimator_node as node, bhm_nodes.config.share as paths\n'
             'from bhm_msgs.msg import EodPrediction, SocEstimate\n'
             'assert SocEstimate(soc=0.5).soc == 0.5 and EodPrediction().method == ""\n'
             'print(bhm_msgs.msg.__file__, node.__file__, paths.packaged_battery_file(),'

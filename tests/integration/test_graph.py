@@ -11,8 +11,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.io import read_recording
-from bhm_nodes.paths import packaged_battery_file, sample_bag
+from bhm_nodes.recordings.recording import read_recording
+from bhm_nodes.config.share import packaged_battery_file, sample_bag
 
 from .conftest import Graph, Probe
 

@@ -10,9 +10,9 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.io import read_recording, typestore
-from bhm_nodes.paths import packaged_battery_file, sample_bag, share_file
-from bhm_nodes.run_summary import summarize_bag
+from bhm_nodes.recordings.recording import read_recording, typestore
+from bhm_nodes.config.share import packaged_battery_file, sample_bag, share_file
+from bhm_nodes.evaluation.bag_summary import summarize_bag
 
 from .conftest import BIN, Graph, Probe
 

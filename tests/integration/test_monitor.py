@@ -16,8 +16,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import BatteryState
 from std_msgs.msg import String
 
-from bhm_nodes.monitor_view import format_soc
-from bhm_nodes.paths import sample_bag
+from bhm_nodes.ground_station.view import format_soc
+from bhm_nodes.config.share import sample_bag
 
 from .conftest import BIN, Graph, Probe
 

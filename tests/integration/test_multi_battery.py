@@ -8,8 +8,8 @@ from bhm_msgs.msg import EodPrediction
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosbags.highlevel import AnyReader
 
-from bhm_nodes.io import read_recording, typestore
-from bhm_nodes.paths import sample_bag, share_file
+from bhm_nodes.recordings.recording import read_recording, typestore
+from bhm_nodes.config.share import sample_bag, share_file
 from bhm_nodes.ros import conversions as conv
 
 from .conftest import BIN, Graph, Probe

@@ -16,8 +16,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.tracker import Sample
-from bhm_nodes.io import read_recording
-from bhm_nodes.paths import sample_bag
+from bhm_nodes.recordings.recording import read_recording
+from bhm_nodes.config.share import sample_bag
 from bhm_nodes.ros import conversions as conv
 
 from .conftest import Graph, Probe

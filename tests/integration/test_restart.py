@@ -16,8 +16,8 @@ import yaml
 from bhm_msgs.msg import SocEstimate
 from sensor_msgs.msg import BatteryState
 
-from bhm_nodes.io import read_recording
-from bhm_nodes.paths import sample_bag
+from bhm_nodes.recordings.recording import read_recording
+from bhm_nodes.config.share import sample_bag
 
 from .conftest import BIN, Probe
 

@@ -24,8 +24,8 @@ from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.tracker import Sample
 from bhm_nodes.core.tracker import SocEstimate as SocEstimateCore
-from bhm_nodes.io import read_recording
-from bhm_nodes.paths import sample_bag
+from bhm_nodes.recordings.recording import read_recording
+from bhm_nodes.config.share import sample_bag
 from bhm_nodes.ros import conversions as conv
 
 from .conftest import Graph, Probe
@@ -151,7 +151,7 @@ def estimates() -> list[Any]:
     """SocEstimate messages of the sample flight's first 600 samples, from the offline tracker."""
     from bhm_nodes.core.battery import load_battery
     from bhm_nodes.core.tracker import SocTracker, TrackerConfig
-    from bhm_nodes.paths import packaged_battery_file
+    from bhm_nodes.config.share import packaged_battery_file
 
     battery = load_battery(packaged_battery_file())
     tracker = SocTracker(battery, TrackerConfig(estimator='ekf'))

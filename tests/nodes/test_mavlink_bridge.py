@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import OUTPUT_QOS
 from tests.integration.conftest import Probe

@@ -10,7 +10,7 @@ import rclpy
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.core.tracker import SocEstimate
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 
 
 class Published:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import rclpy
 
-from bhm_nodes.io import RecordingError
+from bhm_nodes.recordings.recording import RecordingError
 from bhm_nodes.ros.common import ConfigError
 from tests.unit.test_flight_logs import BOOT_S, f32, flight, two_battery_ulog, write_bin
 

@@ -251,7 +251,7 @@ def test_the_fast_path_takes_ordinary_samples_and_carries_the_warnings(node: Nod
     SOC leaves the level's band, and a bad one, go to the callback."""
     from bhm_nodes.core.battery import load_battery
     from bhm_nodes.core.tracker import Sample, SocTracker, TrackerConfig
-    from bhm_nodes.paths import packaged_battery_file
+    from bhm_nodes.config.share import packaged_battery_file
 
     battery = load_battery(packaged_battery_file())
     tracker = SocTracker(battery, TrackerConfig(initial_soc=0.8))

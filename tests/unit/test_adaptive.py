@@ -11,7 +11,7 @@ from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.estimators import (ESTIMATOR_NAMES, ExtendedKalmanFilter,
                                        UnscentedKalmanFilter, make_estimator)
 from bhm_nodes.core.tracker import Sample, SocTracker, TrackerConfig
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 
 
 @pytest.fixture(scope='module')

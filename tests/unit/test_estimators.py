@@ -8,7 +8,7 @@ import pytest
 
 from bhm_nodes.core.battery import Battery, FilterTuning, load_battery
 from bhm_nodes.core.estimators import CoulombCounter, ExtendedKalmanFilter, make_estimator
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.sim.truth import TruthCell, simulate_power
 
 

@@ -9,8 +9,8 @@ import pytest
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.core.prognostics import EodPrediction
-from bhm_nodes.evaluate import prognostic_summary
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.evaluation.offline import prognostic_summary
+from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.sim.truth import TruthCell, simulate_power
 from bhm_nodes.tools.evaluate import main
 

@@ -23,7 +23,7 @@ import pytest
 from pyulog import ULog
 
 from bhm_nodes.identify.readers import detect_format, read_test_file
-from bhm_nodes.io import RecordingError, read_recording
+from bhm_nodes.recordings.recording import RecordingError, read_recording
 from bhm_nodes.recordings import (DATAFLASH_MAGIC, ULOG_MAGIC, detect_log_format,
                                   read_dataflash, read_flight_log, read_ulog)
 
@@ -482,7 +482,7 @@ def discharge(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     The CSV holds the float32 values the logs hold, so the three must evaluate alike.
     """
     from bhm_nodes.core.battery import load_battery
-    from bhm_nodes.paths import packaged_battery_file
+    from bhm_nodes.config.share import packaged_battery_file
     from bhm_nodes.sim.truth import TruthCell, simulate_power
 
     battery = load_battery(packaged_battery_file())

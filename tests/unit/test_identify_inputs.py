@@ -18,7 +18,7 @@ from bhm_nodes.identify.protocol import HppcProtocol, simulate_protocol
 from bhm_nodes.identify.rc_fit import linear_recursion
 from bhm_nodes.identify.readers import detect_format, read_test_file
 from bhm_nodes.identify.segment import HppcError
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 
 CAPACITY_AH = 2.0
 OCV = TableOcv((-0.05, 0.0, 0.5, 1.0, 1.05), (3.0, 3.4, 3.75, 4.15, 4.3))

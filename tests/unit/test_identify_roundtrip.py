@@ -17,7 +17,7 @@ from bhm_nodes.identify.hppc import (
     IdentifyConfig, Identification, Simulation, battery_document, identify_hppc, validate)
 from bhm_nodes.identify.ocv_fit import OcvShape, slow_branch
 from bhm_nodes.identify.protocol import HppcProtocol, simulate_protocol, simulate_slow_discharge
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 
 CAPACITY_AH = 3.0
 TAU1_S, TAU2_S, TAUP_S = 10.0, 300.0, 30.0

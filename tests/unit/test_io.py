@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bhm_nodes.io import RecordingError, read_recording
-from bhm_nodes.paths import sample_bag
+from bhm_nodes.recordings.recording import RecordingError, read_recording
+from bhm_nodes.config.share import sample_bag
 
 
 def write(path: Path, text: str) -> Path:
@@ -97,7 +97,7 @@ def test_sqlite3_bag_reads_like_the_mcap_one(tmp_path: Path) -> None:
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from bhm_nodes.io import typestore
+    from bhm_nodes.recordings.recording import typestore
 
     store = typestore()
     out = tmp_path / 'sqlite_bag'

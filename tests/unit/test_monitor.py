@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from bhm_nodes.monitor_view import (LEVEL_CRITICAL, LEVEL_OK, LEVEL_WARN, DiagnosticReading,
+from bhm_nodes.ground_station.view import (LEVEL_CRITICAL, LEVEL_OK, LEVEL_WARN, DiagnosticReading,
                                     EodReading, MonitorState, PublisherQos, SocReading,
                                     StateReading, accepts, battery_from_topic, battery_key,
                                     format_age, format_rul, format_soc, render, subscription_qos)
@@ -274,7 +274,7 @@ def test_invalid_silence_time_is_refused() -> None:
 
 
 def test_the_view_imports_no_ros() -> None:
-    code = ('import sys, bhm_nodes.monitor_view\n'
+    code = ('import sys, bhm_nodes.ground_station.view\n'
             "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'"
             " or m.split('.')[0].endswith('_msgs'))))\n")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,

@@ -15,7 +15,7 @@ import pytest
 
 from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.estimators import make_estimator
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 
 N_STEPS = 1_000_000
 

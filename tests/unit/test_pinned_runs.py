@@ -21,7 +21,7 @@ from bhm_nodes.core.battery import FilterTuning, load_battery
 from bhm_nodes.core.estimators import UnscentedKalmanFilter, guarded_cholesky, make_estimator
 from bhm_nodes.models import BatteryModel, NasaCircuitModel, Rc2Model, TheveninModel
 from bhm_nodes.models.ocv import PolynomialOcv, TableOcv
-from bhm_nodes.paths import packaged_battery_file, share_file
+from bhm_nodes.config.share import packaged_battery_file, share_file
 
 FloatArray = NDArray[np.float64]
 

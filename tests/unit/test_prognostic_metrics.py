@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bhm_nodes.core.prognostic_metrics import (
+from bhm_nodes.evaluation.metrics import (
     alpha_lambda_accuracy, assess, calibration, prognostic_horizon, relative_accuracy,
     within_alpha)
 

@@ -10,7 +10,7 @@ from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.models import current_for_power
 from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig, simulate_to_eod
 from bhm_nodes.core.tracker import SocEstimate
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 
 
 @pytest.fixture(scope='module')

@@ -13,8 +13,8 @@ from rosbags.highlevel import AnyReader
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.models import simulate
-from bhm_nodes.io import BATTERY_STATE, DEFAULT_TOPIC, TRUTH_TOPIC, read_recording, typestore
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.recordings.recording import BATTERY_STATE, DEFAULT_TOPIC, TRUTH_TOPIC, read_recording, typestore
+from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.tools.simulate import main
 
 BATTERY = packaged_battery_file()

@@ -11,7 +11,7 @@ from bhm_nodes.core.tracker import (SKIP_BACKWARDS, SKIP_DUPLICATE, SKIP_IMPLAUS
                                     SKIP_NON_FINITE, STATUS_OK, STATUS_WARN, Sample, Skipped,
                                     SocEstimate, SocTracker, TrackerConfig, polarized_states,
                                     state_from_voltage)
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 
 
 @pytest.fixture(scope='module')

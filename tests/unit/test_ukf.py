@@ -8,7 +8,7 @@ from filterpy.kalman import UnscentedKalmanFilter as FilterpyUkf
 
 from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.estimators import UnscentedKalmanFilter, guarded_cholesky, merwe_weights
-from bhm_nodes.paths import packaged_battery_file
+from bhm_nodes.config.share import packaged_battery_file
 
 
 @pytest.fixture(scope='module')

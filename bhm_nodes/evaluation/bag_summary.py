@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 from rosbags.highlevel import AnyReader
 
-from bhm_nodes.core import metrics
-from bhm_nodes.io import RecordingError, stamp_to_s, typestore
+from bhm_nodes.evaluation import metrics
+from bhm_nodes.recordings.recording import RecordingError, stamp_to_s, typestore
 
 
 @dataclass

@@ -3,7 +3,7 @@
 `evaluate(recording, battery, config)` runs `SocTracker` and `Prognoser` over the samples in
 order, exactly as the estimator and prognoser nodes do (the prognoser at time t sees only data up
 to t), and computes the accuracy metrics (SOC and voltage RMSE, EOD and RUL errors at lambda),
-and per prediction method the prognostic metrics (`prognostic_metrics`: alpha-lambda accuracy,
+and per prediction method the prognostic metrics (`metrics`: alpha-lambda accuracy,
 prognostic horizon, relative accuracy, calibration) under `metrics['prognostics']`. No ROS.
 Definitions: docs/equations.md, Accuracy and prognostic metrics; the keys of `metrics.json`:
 docs/formats.md.
@@ -17,11 +17,11 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.core import metrics, prognostic_metrics
+from bhm_nodes.evaluation import metrics
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.prognostics import EodPrediction, Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
-from bhm_nodes.io import Recording
+from bhm_nodes.recordings.recording import Recording
 
 FloatArray = NDArray[np.float64]
 
@@ -100,11 +100,11 @@ def prognostic_summary(predictions: list[EodPrediction], method: str, *, t0_s: f
     rows = [p for p in predictions if p.method == method]
     t = np.array([p.t_s - t0_s for p in rows])
     eod = np.array([point_eod_s(p) - t0_s for p in rows])
-    result = prognostic_metrics.assess(
+    result = metrics.assess(
         t, eod, eod_true_s, eod_lower_s=[p.eod_lower_s - t0_s for p in rows],
         eod_upper_s=[p.eod_upper_s - t0_s for p in rows], alpha=alpha,
         lambdas=metrics.LAMBDAS)
-    cone = prognostic_metrics.prognostic_horizon(t, eod, eod_true_s, alpha=alpha, bounds='cone')
+    cone = metrics.prognostic_horizon(t, eod, eod_true_s, alpha=alpha, bounds='cone')
     points = {str(pt.lam): pt for pt in result.alpha_lambda}
     return {
         'alpha': alpha,

@@ -1,0 +1,1 @@
+"""The package's shared files (battery files, presets, the sample bag) and reading config files."""
