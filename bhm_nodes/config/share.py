@@ -15,7 +15,7 @@ def share_dirs() -> list[Path]:
     dirs = [Path(p) / 'share' / PACKAGE
             for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     dirs.append(Path(sys.prefix) / 'share' / PACKAGE)
-    dirs.append(Path(__file__).resolve().parent.parent)  # the source tree (editable installs)
+    dirs.append(Path(__file__).resolve().parents[2])  # the source tree (editable installs)
     return dirs
 
 

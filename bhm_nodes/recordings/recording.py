@@ -66,7 +66,7 @@ def msg_schema_dir() -> Path:
     for prefix in filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
         candidates.append(Path(prefix) / 'share' / 'bhm_msgs' / 'msg')
     candidates.append(Path(sys.prefix) / 'share' / 'bhm_msgs' / 'msg')
-    candidates.append(Path(__file__).resolve().parent.parent / 'msg_schemas' / 'bhm_msgs' / 'msg')
+    candidates.append(Path(__file__).resolve().parents[2] / 'msg_schemas' / 'bhm_msgs' / 'msg')
     for path in candidates:
         if (path / 'SocEstimate.msg').is_file():
             return path
