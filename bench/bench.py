@@ -14,7 +14,7 @@ as ratios, so the machine's speed cancels out:
   flight, samples per second of wall time.
 - `ut_predict_speedup_vs_progpy`: one EOD prediction by ProgPy's `UnscentedTransformPredictor`
   (its `BatteryCircuit`, 4 states: 9 sigma points, no load uncertainty, 1 s steps to EOD) over
-  our complete one (`predict_unscented`, `ut_predict_full_us`) on the same circuit mapped
+  our complete one (`UnscentedPredictor`, `ut_predict_full_us`) on the same circuit mapped
   exactly, from the same state and covariance, under the same piecewise current, fixed 1 s
   steps (`max_dt_s=None`): the state's 7 sigma points (2n + 1 for our 3 charges; ProgPy's
   thermal state makes its 9) times the load's 3, 21 samples (paper 002's 27 are 9 x 3 for a
@@ -32,9 +32,11 @@ ours filters the 3 charges on the voltage: the ratio includes that difference in
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
+from types import SimpleNamespace
 from typing import Callable
 
 import numpy as np
@@ -43,8 +45,7 @@ from bhm_nodes.core.battery import Battery, FilterTuning, load_battery
 from bhm_nodes.core.estimators import make_estimator
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, KIND_CURRENT
 from bhm_nodes.models import BatteryModel, NasaCircuitModel
-from bhm_nodes.core.prediction import predict_unscented
-from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig
+from bhm_nodes.prognosis import CutOff, Prognoser, PrognoserConfig, UnscentedPredictor
 from bhm_nodes.core.tracker import Sample, SocEstimate, SocTracker, TrackerConfig
 from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
 from bhm_nodes.recordings.recording import read_recording
@@ -163,13 +164,14 @@ def ut_predict_costs(model: NasaCircuitModel, params: dict) -> dict[str, float]:
         progpy_eod.append(float(result.time_of_event.mean['EOD']))
         return 1
 
-    plan = ut_load_plan()
+    plans = {u: dataclasses.replace(ut_load_plan(), uncertainty=u) for u in (0.0, 0.3)}
+    estimate = SimpleNamespace(t_s=0.0, state=mean[1:], covariance=cov[1:, 1:])
     ours_eod = []
 
     def run_ours(uncertainty: float) -> int:
-        dist = predict_unscented(model, mean[1:], cov[1:, 1:], plan, t_s=0.0,
-                                 v_eod_v=params['VEOD'], uncertainty=uncertainty, dt_s=1.0,
-                                 horizon_s=20000.0, max_dt_s=None)
+        predictor = UnscentedPredictor(model, CutOff(v_eod_v=params['VEOD'], dt_s=1.0,
+                                                     horizon_s=20000.0))
+        dist = predictor.predict(estimate, plans[uncertainty])
         ours_eod.append(dist.eod_mean_s)
         return 1
 

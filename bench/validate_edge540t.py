@@ -33,8 +33,7 @@ from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.flight_plan import FlightPlan, KIND_POWER, load_flight_plan
 from bhm_nodes.evaluation.metrics import first_crossing
 from bhm_nodes.models import simulate
-from bhm_nodes.core.prediction import EodDistribution
-from bhm_nodes.core.prognostics import PrognoserConfig
+from bhm_nodes.prognosis import EodDistribution, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
 from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate
 from bhm_nodes.recordings.recording import Recording

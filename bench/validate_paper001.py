@@ -47,7 +47,7 @@ from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import FlightPlan, load_flight_plan
 from bhm_nodes.models import Rc2Model, simulate
-from bhm_nodes.core.prognostics import PrognoserConfig
+from bhm_nodes.prognosis import PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
 from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
 from bhm_nodes.recordings.recording import read_recording

@@ -37,7 +37,7 @@ os.environ.setdefault('PYBAMM_DISABLE_TELEMETRY', '1')
 from bhm_nodes.evaluation import metrics as pm  # noqa: E402
 from bhm_nodes.core.battery import Battery, load_battery  # noqa: E402
 from bhm_nodes.core.flight_plan import FlightPlan, load_flight_plan  # noqa: E402
-from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig  # noqa: E402
+from bhm_nodes.prognosis import Prognoser, PrognoserConfig  # noqa: E402
 from bhm_nodes.core.tracker import TrackerConfig  # noqa: E402
 from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate  # noqa: E402
 from bhm_nodes.recordings.recording import TRUTH_TOPIC, Recording, read_recording, typestore  # noqa: E402

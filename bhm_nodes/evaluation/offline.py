@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from bhm_nodes.evaluation import metrics
 from bhm_nodes.core.battery import Battery
-from bhm_nodes.core.prognostics import EodPrediction, Prognoser, PrognoserConfig
+from bhm_nodes.prognosis import EodDistribution, Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
 from bhm_nodes.recordings.recording import Recording
 
@@ -47,7 +47,7 @@ class Evaluation:
     t0_s: float
     estimates: list[SocEstimate]
     soc_true: FloatArray               # per estimate, NaN where unknown
-    predictions: list[EodPrediction]
+    predictions: list[EodDistribution]
     skipped: list[tuple[float, str]]
     eod_true_s: float                  # from t0; NaN when the recording never reaches the cut-off
     v_eod_v: float
@@ -55,7 +55,7 @@ class Evaluation:
     state_names: tuple[str, ...] = ()   # of the filtered model (a joint estimator adds r0_scale)
 
 
-def point_eod_s(prediction: EodPrediction) -> float:
+def point_eod_s(prediction: EodDistribution) -> float:
     """The point prediction scored by the metrics: the EOD median.
 
     For the sampled methods the mean is the expectation over the load multiplier, and since EOD
@@ -66,7 +66,7 @@ def point_eod_s(prediction: EodPrediction) -> float:
     return prediction.eod_median_s
 
 
-def _lambda_errors(predictions: list[EodPrediction], method: str, t0: float,
+def _lambda_errors(predictions: list[EodDistribution], method: str, t0: float,
                    eod_true: float) -> tuple[dict[str, float | None], dict[str, float | None]]:
     rows = [p for p in predictions if p.method == method]
     points = metrics.at_lambdas([p.t_s - t0 for p in rows], [point_eod_s(p) - t0 for p in rows],
@@ -82,7 +82,7 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
-def prognostic_summary(predictions: list[EodPrediction], method: str, *, t0_s: float,
+def prognostic_summary(predictions: list[EodDistribution], method: str, *, t0_s: float,
                        eod_true_s: float, alpha: float = 0.3) -> dict[str, Any]:
     """The prognostic metrics of `method`'s predictions, as `metrics.json` holds them.
 
@@ -133,7 +133,7 @@ def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *
     prognoser = Prognoser(battery, config.prognoser)
     estimates: list[SocEstimate] = []
     truth: list[float] = []
-    predictions: list[EodPrediction] = []
+    predictions: list[EodDistribution] = []
     skipped: list[tuple[float, str]] = []
     soc_true = recording.soc_true
     for k, sample in enumerate(recording.samples()):

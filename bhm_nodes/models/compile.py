@@ -10,16 +10,16 @@ kind through the calls the filters, the predictors and the tracker make.
 from __future__ import annotations
 
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES, make_estimator
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan
-from bhm_nodes.core.prediction import predict_unscented
-from bhm_nodes.core.prognostics import simulate_to_eod
-from bhm_nodes.models import current_for_power, simulate
 from bhm_nodes.config.share import share_file
+from bhm_nodes.models import current_for_power, simulate
+from bhm_nodes.prognosis import CutOff, UnscentedPredictor, constant_load, simulate_to_eod
 
 PRESETS = ('battery_paper000_6s.yaml', 'battery_paper001_uav.yaml',
            'battery_paper002_edge540t.yaml')
@@ -44,10 +44,10 @@ def warm_up() -> float:
             estimator = make_estimator(name, model, battery.tuning)
             estimator.step(1.0, 1.0, float(estimator.model.voltage(estimator.x, 1.0)))
             _ = estimator.soc_std
-            predict_unscented(estimator.model, estimator.x, estimator.p, plan, t_s=0.0,
-                              v_eod_v=float(model.voltage(x[1], 0.0)) - 0.5, horizon_s=120.0)
-        simulate_to_eod(model, x, power_w=10.0, dt_s=1.0, horizon_s=10.0, v_eod_v=0.0,
-                        soc_floor=0.0)
+            cut_off = CutOff(v_eod_v=float(model.voltage(x[1], 0.0)) - 0.5, horizon_s=120.0)
+            estimate = SimpleNamespace(t_s=0.0, state=estimator.x, covariance=estimator.p)
+            UnscentedPredictor(estimator.model, cut_off).predict(estimate, plan)
+        simulate_to_eod(model, x, constant_load(10.0, 'power'), CutOff(v_eod_v=0.0, horizon_s=10.0))
     return time.perf_counter() - start
 
 

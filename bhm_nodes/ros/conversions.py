@@ -17,7 +17,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import BatteryState
 
-from bhm_nodes.core.prognostics import EodPrediction
+from bhm_nodes.prognosis import EodDistribution
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample, SocEstimate
 
 
@@ -234,7 +234,7 @@ def battery_state_fields(est: SocEstimate, *, capacity_ah: float, warning_level:
             power_supply_health(warning_level, source_health))
 
 
-def eod_prediction_msg(pred: EodPrediction, *, frame_id: str, v_eod_v: float, soc_floor: float,
+def eod_prediction_msg(pred: EodDistribution, *, frame_id: str, v_eod_v: float, soc_floor: float,
                        warning: int = 0, warning_message: str = '') -> EodPredictionMsg:
     """`bhm_msgs/EodPrediction` from a core prediction; unreached bounds are +inf."""
     msg = EodPredictionMsg()

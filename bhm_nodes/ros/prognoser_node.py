@@ -2,7 +2,7 @@
 
 Subscribes `bhm/soc` (bhm_msgs/SocEstimate); publishes `bhm/eod` (bhm_msgs/EodPrediction), one
 message per configured method every `period_s` of stamp time, and `/diagnostics`. All the work
-is `bhm_nodes.core.prognostics.Prognoser`, as in the offline tools.
+is `bhm_nodes.prognosis.Prognoser`, as in the offline tools.
 
 `sample_path` says how the estimates come in: `rcl` (the default), the C extension's
 `EstimateLoop` on this node's rcl handle, which takes each SocEstimate in C on a thread of its
@@ -28,8 +28,7 @@ from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
-from bhm_nodes.core.prediction import EodDistribution
-from bhm_nodes.core.prognostics import METHOD_NAMES, EodPrediction, Prognoser, PrognoserConfig
+from bhm_nodes.prognosis import METHOD_NAMES, EodDistribution, Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN, SocEstimate
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, NICE_PARAM, OUTPUT_QOS,
@@ -100,7 +99,7 @@ class PrognoserNode(Node):
         self.n_predictions = 0
         self.skipped_since_report = SinceLastReport()
         self.last_error = ''
-        self.last: EodPrediction | EodDistribution | None = None
+        self.last: EodDistribution | None = None
         self.last_wall = math.nan
         # Last: estimates may arrive (on another thread, for rcl) as soon as this is made.
         self.estimate_loop: Any = None

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import BatteryState
 
-from bhm_nodes.core.prognostics import EodPrediction
+from bhm_nodes.prognosis import EodDistribution
 from bhm_nodes.core.tracker import STATUS_WARN, Sample, SocEstimate
 from bhm_nodes.ros import conversions as conv
 
@@ -85,10 +85,11 @@ def test_power_supply_health_follows_the_warning_level() -> None:
 
 
 def test_eod_prediction_message_with_an_unreached_bound() -> None:
-    pred = EodPrediction(t_s=100.0, method='voltage_sim_mean_power', criterion='voltage',
-                         eod_mean_s=400.0, eod_median_s=400.0, eod_lower_s=350.0,
-                         eod_upper_s=math.inf, n_simulations=3, n_reached=2, horizon_s=3600.0,
-                         future_power_w=450.0)
+    pred = EodDistribution(t_s=100.0, method='voltage_sim_mean_power', criterion='voltage',
+                           eod_mean_s=400.0, eod_median_s=400.0, eod_lower_s=350.0,
+                           eod_upper_s=math.inf, eod_std_s=math.inf, n_simulations=3,
+                           n_reached=2, reached_probability=0.9, horizon_s=3600.0,
+                           bounds='sigma', bounds_probability=0.95, future_power_w=450.0)
     msg = conv.eod_prediction_msg(pred, frame_id='b1', v_eod_v=18.6, soc_floor=0.2, warning=1,
                                   warning_message='low')
     assert msg.rul_mean_s == 300.0 and msg.rul_lower_s == 250.0

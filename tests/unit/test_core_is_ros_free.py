@@ -7,11 +7,12 @@ import sys
 CORE_MODULES = [
     'bhm_nodes.core.adaptive', 'bhm_nodes.core.aircraft', 'bhm_nodes.core.alerts',
     'bhm_nodes.core.battery', 'bhm_nodes.core.estimators', 'bhm_nodes.core.ffrls',
-    'bhm_nodes.core.flight_plan', 'bhm_nodes.core.prediction',
-    'bhm_nodes.evaluation.offline',
-    'bhm_nodes.evaluation.metrics', 'bhm_nodes.models', 'bhm_nodes.models.ocv',
-    'bhm_nodes.core.prognostics', 'bhm_nodes.core.tracker', 'bhm_nodes.recordings.recording',
-    'bhm_nodes.evaluation.bag_summary', 'bhm_nodes.sim.flight', 'bhm_nodes.sim.truth',
+    'bhm_nodes.core.flight_plan', 'bhm_nodes.prognosis',
+    'bhm_nodes.evaluation.offline', 'bhm_nodes.evaluation.metrics',
+    'bhm_nodes.evaluation.bag_summary',
+    'bhm_nodes.models', 'bhm_nodes.models.ocv',
+    'bhm_nodes.core.tracker', 'bhm_nodes.recordings.recording',
+    'bhm_nodes.sim.flight', 'bhm_nodes.sim.truth',
     'bhm_nodes.ground_station.view', 'bhm_nodes.sim.mission', 'bhm_nodes.sim.output',
     'bhm_nodes.sim.pybamm_cell',
 ]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.core.prognostics import EodPrediction
+from bhm_nodes.prognosis import EodDistribution
 from bhm_nodes.evaluation.offline import prognostic_summary
 from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.sim.truth import TruthCell, simulate_power
@@ -111,15 +111,17 @@ PROGNOSTIC_KEYS = {'alpha', 'n_predictions', 'alpha_lambda', 'relative_accuracy'
 
 
 def _predictions(eod_true: float, t0: float, *, shift: float = 0.0,
-                 half_width: float = 5.0) -> list[EodPrediction]:
+                 half_width: float = 5.0) -> list[EodDistribution]:
     """One prediction every 60 s: EOD = truth + shift x RUL, bounds +/- half_width."""
     rows = []
     for t in np.arange(60.0, eod_true, 60.0):
         eod = eod_true + shift * (eod_true - t)
-        rows.append(EodPrediction(
+        rows.append(EodDistribution(
             t_s=t0 + t, method='unscented', criterion='voltage', eod_mean_s=t0 + eod,
             eod_median_s=t0 + eod, eod_lower_s=t0 + max(eod - half_width, t),
-            eod_upper_s=t0 + eod + half_width, n_simulations=27, n_reached=27, horizon_s=3600.0))
+            eod_upper_s=t0 + eod + half_width, eod_std_s=half_width / 2, n_simulations=27,
+            n_reached=27, reached_probability=1.0, horizon_s=3600.0, bounds='sigma',
+            bounds_probability=0.95))
     return rows
 
 

@@ -1,9 +1,10 @@
 """EOD/RUL predictors: unscented transform, Monte Carlo, the recent-mean baseline."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -12,11 +13,12 @@ import pytest
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, load_flight_plan
 from bhm_nodes.models import BatteryModel, current_for_power, kernels, simulate
-from bhm_nodes.core.prediction import (
-    EodDistribution, predict_monte_carlo, predict_recent_mean_load,
-    predict_unscented, recent_mean_load_plan, simulate_plan_to_eod, state_sigma_points,
-    summarize_eod, uniform_multiplier_points, uniform_sigma_points, weighted_quantile)
-from bhm_nodes.core.prognostics import simulate_to_eod
+from bhm_nodes.prognosis import (
+    CutOff, EodDistribution, MonteCarloPredictor, RecentLoad, UnscentedPredictor,
+    simulate_to_eod)
+from bhm_nodes.prognosis.distribution import summarize_eod, weighted_quantile
+from bhm_nodes.prognosis.sigma_points import (state_sigma_points, uniform_multiplier_points,
+                                              uniform_sigma_points)
 from bhm_nodes.sim.flight import power_profile
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
@@ -25,6 +27,41 @@ MISSIONS = CONFIG / 'missions'
 
 def constant(kind: str, value: float, uncertainty: float = 0.3) -> FlightPlan:
     return FlightPlan(legs=(FlightLeg(60.0, kind, value),), uncertainty=uncertainty)
+
+
+class Estimate(NamedTuple):
+    t_s: float
+    state: np.ndarray
+    covariance: np.ndarray
+
+
+def _ask(predictor_class: type, model: BatteryModel, x: ArrayLike, p: ArrayLike,
+         plan: FlightPlan, *, t_s: float, v_eod_v: float, soc_floor: float = 0.0,
+         plan_time_s: float | None = None, uncertainty: float | None = None, dt_s: float = 1.0,
+         horizon_s: float = 3600.0, max_dt_s: float | None = None,
+         **options: Any) -> EodDistribution:
+    """One prediction at `t_s` under `plan` read from `plan_time_s` (default `t_s`) on."""
+    load = plan.remaining(t_s if plan_time_s is None else plan_time_s)
+    if uncertainty is not None:
+        load = dataclasses.replace(load, uncertainty=uncertainty)
+    cut_off = CutOff(v_eod_v=v_eod_v, soc_floor=soc_floor, dt_s=dt_s, horizon_s=horizon_s,
+                     max_dt_s=max_dt_s)
+    estimate = Estimate(t_s, np.asarray(x, dtype=float), np.asarray(p, dtype=float))
+    return predictor_class(model, cut_off, **options).predict(estimate, load)
+
+
+def predict_unscented(*args: Any, **kwargs: Any) -> EodDistribution:
+    return _ask(UnscentedPredictor, *args, **kwargs)
+
+
+def predict_monte_carlo(*args: Any, n_samples: int = 1000, rng: Any = 0,
+                        **kwargs: Any) -> EodDistribution:
+    return _ask(MonteCarloPredictor, *args, n_samples=n_samples, rng=rng, **kwargs)
+
+
+def simulate_plan_to_eod(model: BatteryModel, x0: ArrayLike, plan: FlightPlan, *,
+                         multipliers: ArrayLike | None = None, **cut_off: Any) -> Any:
+    return simulate_to_eod(model, x0, plan, CutOff(**cut_off), multipliers=multipliers)
 
 
 # --- Sigma points ------------------------------------------------------------------------------
@@ -58,7 +95,7 @@ def test_per_leg_multiplier_points_match_independent_uniforms(n_legs: int) -> No
 
 
 def test_per_leg_points_refuse_non_positive_multipliers() -> None:
-    with pytest.raises(ValueError, match='use predict_monte_carlo'):
+    with pytest.raises(ValueError, match='use the Monte Carlo predictor'):
         uniform_multiplier_points(0.9, 12)
     assert uniform_multiplier_points(0.0, 4)[0].tolist() == [[1.0] * 4]
 
@@ -240,20 +277,6 @@ def test_rest_after_the_plan_reaches_no_eod(thevenin: Battery) -> None:
     assert sim.time_to_eod_s[1] == pytest.approx(0.005 * 6 * 3600 / 12.0)
 
 
-@pytest.mark.parametrize('kind, value', [('power', 450.0), ('current', 20.0)])
-def test_constant_loads_agree_with_simulate_to_eod(thevenin: Battery, kind: str,
-                                                   value: float) -> None:
-    model = thevenin.model
-    x0 = model.initial_state(np.array([0.9, 0.7, 0.5, 0.35]))
-    sim = simulate_plan_to_eod(model, x0, constant(kind, value), v_eod_v=thevenin.v_eod_v,
-                               soc_floor=0.0, horizon_s=1e4)
-    load = {'power_w': value} if kind == 'power' else {'current_a': value}
-    ref, crit = simulate_to_eod(model, x0, dt_s=1.0, horizon_s=1e4, v_eod_v=thevenin.v_eod_v,
-                                soc_floor=0.0, **load)
-    assert list(sim.criteria) == crit == ['voltage'] * 4
-    assert sim.time_to_eod_s == pytest.approx(ref, abs=0.5)
-
-
 def test_voltage_crossing_matches_a_fine_step_reference(edge: Battery) -> None:
     model = edge.model
     plan = load_flight_plan(MISSIONS / 'paper002_edge540t_flight_plan.yaml')
@@ -392,15 +415,20 @@ def test_results_are_validated() -> None:
             EodDistribution(**{**fields, **change})
 
 
-def test_recent_mean_load_plan_is_the_time_weighted_window_mean() -> None:
-    t = np.arange(1.0, 201.0)
-    current = np.where(t <= 150.0, 10.0, 20.0)
-    plan = recent_mean_load_plan(t, current, t_s=200.0, window_s=100.0)
-    # Samples 101..200: 49 s at 10 A, the 150->151 s edge at 15 A mean, 49 s at 20 A, over 99 s.
-    assert plan.values[0] == pytest.approx((490.0 + 15.0 + 980.0) / 99.0)
+def test_recent_load_is_the_time_weighted_window_mean() -> None:
+    window = RecentLoad(100.0)
+    with pytest.raises(ValueError, match='no load in the window yet'):
+        window.plan()
+    for k in range(1, 201):     # steps (k - 1, k]: 10 A up to 150 s, then 20 A
+        window.add(float(k), 1.0, 10.0 if k <= 150 else 20.0)
+    plan = window.plan(kind='current')
+    # Steps ending in (100, 200]: 50 s at 10 A, 50 s at 20 A.
+    assert window.mean == pytest.approx(15.0)
+    assert plan.values.tolist() == [pytest.approx(15.0)]
     assert plan.is_power.tolist() == [False] and plan.uncertainty == 0.0
-    with pytest.raises(ValueError, match='no load sample in the window'):
-        recent_mean_load_plan(t, current, t_s=500.0)
+    assert plan.after_last_leg == 'repeat'
+    empty = RecentLoad(10.0)
+    assert empty.plan(fallback=-3.0).values.tolist() == [0.0]   # a charge holds no load
 
 
 # --- Paper 002's experiment ----------------------------------------------------------------
@@ -457,10 +485,12 @@ def test_recent_mean_baseline_lags_the_takeoff(edge: Battery) -> None:
     p = np.diag([140.0 ** 2, 5.0 ** 2, 0.5 ** 2])
     t = 60
     x = truth['states'][t]
-    baseline = predict_recent_mean_load(edge.model, x, p, t_s=float(t),
-                                        history_time_s=np.arange(t) + 0.5,
-                                        history_load=truth['current'][:t], v_eod_v=17.0,
-                                        max_dt_s=10.0)
+    recent = RecentLoad(100.0)
+    for k in range(t):
+        recent.add(k + 1.0, 1.0, float(truth['current'][k]))
+    baseline = predict_unscented(edge.model, x, p, recent.plan(kind='current'), t_s=float(t),
+                                 plan_time_s=0.0, v_eod_v=17.0, max_dt_s=10.0, bounds='std',
+                                 method='recent_mean_load')
     planned = predict_unscented(edge.model, x, p, plan, t_s=float(t), v_eod_v=17.0,
                                 max_dt_s=10.0)
     assert baseline.method == 'recent_mean_load' and baseline.n_simulations == 7

@@ -1,14 +1,18 @@
 """EOD simulation and the prognoser's methods (docs/equations.md, EOD prediction)."""
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pytest
 
 from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.models import current_for_power
-from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig, simulate_to_eod
+from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan
+from bhm_nodes.prognosis import (METHOD_NAMES, CutOff, EodDistribution, Prognoser, PrognoserConfig,
+                                 SocTrendPredictor, constant_load, simulate_to_eod)
 from bhm_nodes.core.tracker import SocEstimate
 from bhm_nodes.config.share import packaged_battery_file
 
@@ -18,10 +22,15 @@ def battery() -> Battery:
     return load_battery(packaged_battery_file())
 
 
+def _run(model, x0, kind: str, value: float, **cut_off) -> tuple[np.ndarray, list[str]]:
+    sim = simulate_to_eod(model, x0, constant_load(value, kind), CutOff(**cut_off))
+    return sim.time_to_eod_s, list(sim.criteria)
+
+
 def test_soc_floor_reached_at_the_coulomb_counting_time(battery: Battery) -> None:
     x0 = battery.model.initial_state(np.array([0.9, 0.6]))
-    times, crit = simulate_to_eod(battery.model, x0, current_a=6.0, dt_s=1.0, horizon_s=1e5,
-                                  v_eod_v=0.1, soc_floor=0.2)
+    times, crit = _run(battery.model, x0, 'current', 6.0, horizon_s=1e5, v_eod_v=0.1,
+                       soc_floor=0.2)
     expected = (np.array([0.9, 0.6]) - 0.2) * 6.0 * 3600.0 / 6.0
     assert times == pytest.approx(expected, abs=1e-6)
     assert crit == ['soc', 'soc']
@@ -30,8 +39,7 @@ def test_soc_floor_reached_at_the_coulomb_counting_time(battery: Battery) -> Non
 def test_voltage_cut_off_matches_a_fine_step_search(battery: Battery) -> None:
     model = battery.model
     x0 = model.initial_state(0.7)
-    times, crit = simulate_to_eod(model, x0[None], power_w=450.0, dt_s=1.0, horizon_s=1e4,
-                                  v_eod_v=battery.v_eod_v, soc_floor=0.0)
+    times, crit = _run(model, x0[None], 'power', 450.0, horizon_s=1e4, v_eod_v=battery.v_eod_v)
     x, t, dt = x0.copy(), 0.0, 0.05
     while True:
         i = float(current_for_power(model, x, 450.0))
@@ -43,24 +51,48 @@ def test_voltage_cut_off_matches_a_fine_step_search(battery: Battery) -> None:
     assert times[0] == pytest.approx(t, abs=1.0)
 
 
-def test_no_eod_within_the_horizon_is_reported_as_such(battery: Battery) -> None:
-    x0 = battery.model.initial_state(np.array([[0.9]]).ravel())
-    times, crit = simulate_to_eod(battery.model, x0, current_a=1.0, dt_s=1.0, horizon_s=60.0,
-                                  v_eod_v=battery.v_eod_v, soc_floor=0.2)
-    assert np.isnan(times[0]) and crit == ['none']
+def test_no_eod_within_the_horizon_is_inf(battery: Battery) -> None:
+    x0 = battery.model.initial_state(np.array([0.9]))
+    times, crit = _run(battery.model, x0, 'current', 1.0, horizon_s=60.0,
+                       v_eod_v=battery.v_eod_v, soc_floor=0.2)
+    assert times[0] == math.inf and crit == ['none']
 
 
 def test_power_that_cannot_be_delivered_is_an_immediate_eod(battery: Battery) -> None:
     x0 = battery.model.initial_state(np.array([0.5]))
-    times, crit = simulate_to_eod(battery.model, x0, power_w=1e6, dt_s=1.0, horizon_s=60.0,
-                                  v_eod_v=battery.v_eod_v, soc_floor=0.0)
+    times, crit = _run(battery.model, x0, 'power', 1e6, horizon_s=60.0,
+                       v_eod_v=battery.v_eod_v)
     assert times[0] == 0.0 and crit == ['voltage']
 
 
-def test_load_is_power_or_current_not_both(battery: Battery) -> None:
-    with pytest.raises(ValueError, match='exactly one of power_w or current_a'):
-        simulate_to_eod(battery.model, battery.model.initial_state(0.5), dt_s=1.0,
-                        horizon_s=10.0, v_eod_v=18.0, soc_floor=0.0)
+def test_cut_off_is_validated() -> None:
+    for change, match in (({'dt_s': 0.0}, 'dt_s must be a positive'),
+                          ({'max_dt_s': 0.5}, 'max_dt_s must be None or a number >= dt_s'),
+                          ({'soc_floor': 1.0}, 'soc_floor must be in'),
+                          ({'v_eod_v': math.nan}, 'v_eod_v must be a finite')):
+        with pytest.raises(ValueError, match=match):
+            CutOff(**{'v_eod_v': 18.0, **change})
+
+
+class _Estimate(NamedTuple):
+    t_s: float
+    state: np.ndarray
+    covariance: np.ndarray
+
+
+def test_soc_trend_counts_the_soc_down_through_the_legs(battery: Battery) -> None:
+    # 6 Ah: 0.5 of SOC is 3 Ah; 100 s at 36 A (1 Ah), then 18 A holds (2 Ah in 400 s).
+    model = battery.model
+    x = model.initial_state(0.7)
+    predictor = SocTrendPredictor(model, CutOff(v_eod_v=0.0, soc_floor=0.2, horizon_s=1e4))
+    plan = FlightPlan(legs=(FlightLeg(100.0, 'current', 36.0), FlightLeg(50.0, 'current', 18.0)))
+    res = predictor.predict(_Estimate(5.0, x, np.zeros((2, 2))), plan)
+    assert res.eod_mean_s == pytest.approx(5.0 + 500.0)
+    assert res.eod_lower_s == res.eod_upper_s == res.eod_mean_s and res.criterion == 'soc'
+    rest = dataclasses.replace(plan, after_last_leg='rest')
+    assert predictor.predict(_Estimate(5.0, x, np.zeros((2, 2))), rest).eod_mean_s == math.inf
+    with pytest.raises(ValueError, match='current legs only'):
+        predictor.predict(_Estimate(5.0, x, np.zeros((2, 2))), constant_load(100.0, 'power'))
 
 
 def _estimates(battery: Battery, n: int, dt: float, current: float) -> list[SocEstimate]:
@@ -119,9 +151,19 @@ def test_voltage_method_bounds_follow_the_soc_uncertainty(battery: Battery) -> N
     window = [e.voltage_v * e.current_a for e in ests if e.t_s > p.t_s - 100.0 and e.t_s <= p.t_s]
     assert p.future_power_w == pytest.approx(np.mean(window), rel=2e-3)
     assert p.criterion in ('voltage', 'soc')
-    assert p.n_simulations == 3 and p.n_reached == 3
+    n = 2 * battery.model.n_states + 1     # the state's sigma points, no load points
+    assert p.n_simulations == n and p.n_reached == n
     assert p.eod_lower_s < p.eod_mean_s < p.eod_upper_s
     assert p.rul_mean_s > 0
+
+
+def test_every_method_gives_one_result_type(battery: Battery) -> None:
+    prog = Prognoser(battery, PrognoserConfig(methods=tuple(METHOD_NAMES), period_s=30.0,
+                                              mc_samples=20))
+    preds = [p for est in _estimates(battery, 240, 0.5, 20.0) for p in prog.update(est)]
+    assert {p.method for p in preds} == set(METHOD_NAMES)
+    assert all(type(p) is EodDistribution for p in preds)
+    assert all(p.t_s <= p.eod_lower_s <= p.eod_median_s <= p.eod_upper_s for p in preds)
 
 
 @pytest.mark.parametrize('kwargs, match', [
