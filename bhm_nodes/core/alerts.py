@@ -7,9 +7,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 
-LEVEL_NONE, LEVEL_LOW, LEVEL_CRITICAL = 0, 1, 2
-LEVEL_NAMES = ('ok', 'low', 'critical')
+
+class Level(IntEnum):
+    """The one severity scale of the package, shared by the core, the nodes and the monitor.
+
+    Battery warnings: SOC or RUL below its warning threshold is `WARN`, below its critical one
+    `CRITICAL`. The estimate's status: `OK`, `WARN` (a gap, a re-initialisation) or `CRITICAL`
+    (no valid estimate). The nodes' diagnostics map onto it (DiagnosticStatus OK, WARN, ERROR;
+    STALE counts as WARN). The values are those of the messages' constants:
+    `EodPrediction.WARNING_NONE/LOW/CRITICAL`, `SocEstimate.STATUS_OK/WARN/ERROR` and the
+    DiagnosticStatus levels OK/WARN/ERROR.
+    """
+
+    OK = 0
+    WARN = 1
+    CRITICAL = 2
+
+    @property
+    def label(self) -> str:
+        """Lower-case name, as diagnostics values show it."""
+        return self.name.lower()
 
 
 @dataclass(frozen=True)
@@ -37,29 +56,32 @@ class LevelWithHysteresis:
 
     def __init__(self, thresholds: Thresholds) -> None:
         self.thresholds = thresholds
-        self.level = LEVEL_NONE
+        self.level = Level.OK
 
-    def update(self, value: float) -> int:
+    def update(self, value: float) -> Level:
         """Take a new value (NaN leaves the level as it is); return the level."""
         if math.isnan(value):
             return self.level
         th = self.thresholds
         # The line that ends a level is raised by the hysteresis while that level holds.
-        critical_line = th.critical + (th.hysteresis if self.level >= LEVEL_CRITICAL else 0.0)
-        warn_line = th.warn + (th.hysteresis if self.level >= LEVEL_LOW else 0.0)
-        self.level = (LEVEL_CRITICAL if value < critical_line
-                      else LEVEL_LOW if value < warn_line else LEVEL_NONE)
+        critical_line = th.critical + (th.hysteresis if self.level >= Level.CRITICAL else 0.0)
+        warn_line = th.warn + (th.hysteresis if self.level >= Level.WARN else 0.0)
+        self.level = (Level.CRITICAL if value < critical_line
+                      else Level.WARN if value < warn_line else Level.OK)
         return self.level
 
     def band(self) -> tuple[float, float]:
         """`(lo, hi)`: `update(v)` keeps the present level for exactly the `v` in [lo, hi)."""
         th = self.thresholds
-        if self.level >= LEVEL_CRITICAL:
+        if self.level >= Level.CRITICAL:
             return -math.inf, th.critical + th.hysteresis
-        if self.level == LEVEL_LOW:
+        if self.level == Level.WARN:
             return th.critical, th.warn + th.hysteresis
         return th.warn, math.inf
 
+
+# How a level reads in the warning messages ("SOC 12.0% critical").
+_WORDS = {Level.OK: 'ok', Level.WARN: 'low', Level.CRITICAL: 'critical'}
 
 RUL_STATISTICS = ('mean', 'lower')
 
@@ -102,28 +124,28 @@ class BatteryWarnings:
         self.rul_margin_s = math.nan
 
     @property
-    def soc_level(self) -> int:
+    def soc_level(self) -> Level:
         """Level from SOC alone."""
         return self._soc.level
 
     @property
-    def rul_level(self) -> int:
+    def rul_level(self) -> Level:
         """Level from RUL alone."""
         return self._rul.level
 
     @property
-    def level(self) -> int:
+    def level(self) -> Level:
         """The worse of the SOC and RUL levels."""
         return max(self._soc.level, self._rul.level)
 
-    def update_soc(self, soc: float) -> int:
+    def update_soc(self, soc: float) -> Level:
         """Take an SOC estimate (fraction); return the combined level."""
         if not math.isnan(soc):
             self.soc = soc
         self._soc.update(soc)
         return self.level
 
-    def update_rul(self, rul_mean_s: float, rul_lower_s: float = math.nan) -> int:
+    def update_rul(self, rul_mean_s: float, rul_lower_s: float = math.nan) -> Level:
         """Take a RUL prediction (s); return the combined level."""
         rul = rul_lower_s if (self.config.rul_statistic == 'lower'
                               and math.isfinite(rul_lower_s)) else rul_mean_s
@@ -138,16 +160,16 @@ class BatteryWarnings:
         """Why the level is not ok ('' when it is)."""
         parts = []
         if self._soc.level:
-            parts.append(f'SOC {self.soc:.1%} {LEVEL_NAMES[self._soc.level]} (threshold '
+            parts.append(f'SOC {self.soc:.1%} {_WORDS[self._soc.level]} (threshold '
                          f'{self._line(self.config.soc, self._soc.level):.0%})')
         if self._rul.level:
             reserve = (f' after the {self.config.rul_reserve_s:.0f} s reserve'
                        if self.config.rul_reserve_s else '')
             parts.append(f'RUL {self.config.rul_statistic} {self.rul_margin_s:.0f} s{reserve} '
-                         f'{LEVEL_NAMES[self._rul.level]} (threshold '
+                         f'{_WORDS[self._rul.level]} (threshold '
                          f'{self._line(self.config.rul, self._rul.level):.0f} s)')
         return '; '.join(parts)
 
     @staticmethod
     def _line(th: Thresholds, level: int) -> float:
-        return th.critical if level >= LEVEL_CRITICAL else th.warn
+        return th.critical if level >= Level.CRITICAL else th.warn

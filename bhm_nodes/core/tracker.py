@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.core import filter_kernels, tracker_kernel
+from bhm_nodes.core.alerts import Level
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.estimators import Estimator, StepResult, make_estimator
 from bhm_nodes.models import BatteryModel
@@ -35,7 +36,8 @@ except ImportError:   # an optional extension (setup.py): without it, all sample
 
 FloatArray = NDArray[np.float64]
 
-STATUS_OK, STATUS_WARN, STATUS_ERROR = 0, 1, 2
+# The estimate's status on the package's one severity scale (its message's STATUS_ERROR is CRITICAL).
+STATUS_OK, STATUS_WARN, STATUS_ERROR = Level.OK, Level.WARN, Level.CRITICAL
 # A first sample above this C-rate may be a start in flight, not at rest (see SocTracker).
 IN_FLIGHT_C_RATE = 0.5
 

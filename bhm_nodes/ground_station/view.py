@@ -5,7 +5,7 @@ was received; `render` turns that state and "now" into a text table. Nothing her
 classes: `bhm_nodes.tools.monitor` converts messages into the readings below. Every time is a
 monotonic wall-clock time in seconds passed in by the caller, so tests inject the clock.
 
-Warning levels of different sources share one scale (`LEVEL_OK`, `LEVEL_WARN`, `LEVEL_CRITICAL`):
+Warning levels of different sources share the package's one scale (`bhm_nodes.core.alerts.Level`):
 the prognoser's `EodPrediction.warning` (NONE/LOW/CRITICAL), the estimate's status
 (OK/WARN/ERROR), the `/diagnostics` statuses of the battery's nodes (OK/WARN/ERROR; STALE counts
 as WARN) and `BatteryState.power_supply_health`. A battery's level is the worst of them.
@@ -16,22 +16,22 @@ import math
 from dataclasses import dataclass, field
 from typing import Generic, Iterable, Sequence, TypeVar
 
-LEVEL_OK, LEVEL_WARN, LEVEL_CRITICAL = 0, 1, 2
-LEVEL_LABELS = ('OK', 'WARN', 'CRITICAL')
+from bhm_nodes.core.alerts import Level
+
 
 # sensor_msgs/BatteryState.power_supply_health -> (level, what it means).
 _HEALTH = {
-    0: (LEVEL_OK, 'UNKNOWN'), 1: (LEVEL_OK, 'GOOD'), 2: (LEVEL_CRITICAL, 'OVERHEAT'),
-    3: (LEVEL_CRITICAL, 'DEAD'), 4: (LEVEL_CRITICAL, 'OVERVOLTAGE'),
-    5: (LEVEL_WARN, 'UNSPEC_FAILURE'), 6: (LEVEL_WARN, 'COLD'),
-    7: (LEVEL_WARN, 'WATCHDOG_TIMER_EXPIRE'), 8: (LEVEL_WARN, 'SAFETY_TIMER_EXPIRE'),
+    0: (Level.OK, 'UNKNOWN'), 1: (Level.OK, 'GOOD'), 2: (Level.CRITICAL, 'OVERHEAT'),
+    3: (Level.CRITICAL, 'DEAD'), 4: (Level.CRITICAL, 'OVERVOLTAGE'),
+    5: (Level.WARN, 'UNSPEC_FAILURE'), 6: (Level.WARN, 'COLD'),
+    7: (Level.WARN, 'WATCHDOG_TIMER_EXPIRE'), 8: (Level.WARN, 'SAFETY_TIMER_EXPIRE'),
 }
 _WARNING_HEALTH = (3, 5)      # DEAD, UNSPEC_FAILURE
 _DIAGNOSTIC_STALE = 3
 
 STATE_NO_DATA, STATE_LIVE, STATE_SILENT = 'no data yet', 'live', 'SILENT'
 
-_ANSI = {LEVEL_OK: '', LEVEL_WARN: '\x1b[33m', LEVEL_CRITICAL: '\x1b[1;31m'}
+_ANSI = {Level.OK: '', Level.WARN: '\x1b[33m', Level.CRITICAL: '\x1b[1;31m'}
 _ANSI_RESET = '\x1b[0m'
 
 
@@ -128,16 +128,14 @@ def battery_label(key: str) -> str:
     return key.strip('/') or '/'
 
 
-def health_level(health: int) -> tuple[int, str]:
+def health_level(health: int) -> tuple[Level, str]:
     """Level and meaning of a `power_supply_health` value (unknown values are a warning)."""
-    return _HEALTH.get(int(health), (LEVEL_WARN, f'unknown code {health}'))
+    return _HEALTH.get(int(health), (Level.WARN, f'unknown code {health}'))
 
 
-def diagnostic_level(level: int) -> int:
-    """A DiagnosticStatus level on the monitor's scale (STALE and unknown values are WARN)."""
-    if level in (LEVEL_OK, LEVEL_WARN, LEVEL_CRITICAL):
-        return level
-    return LEVEL_WARN
+def diagnostic_level(level: int) -> Level:
+    """A DiagnosticStatus level on the one scale (ERROR is CRITICAL; STALE and unknown: WARN)."""
+    return Level(level) if level in (Level.OK, Level.WARN, Level.CRITICAL) else Level.WARN
 
 
 def _finite(x: float) -> bool:
@@ -251,7 +249,7 @@ def merge_notes(notes: Sequence[tuple[str, str]]) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class Level:
+class BatteryLevel:
     """A battery's warning level and the sources that reached it, with their messages."""
 
     level: int
@@ -259,7 +257,7 @@ class Level:
 
     @property
     def label(self) -> str:
-        return LEVEL_LABELS[self.level]
+        return Level(self.level).name
 
 
 class MonitorState:
@@ -336,22 +334,22 @@ class MonitorState:
                 if '/'.join(name.split('/')[1:-1]) in ids
                 and now_s - received.at_s <= self.silence_s]
 
-    def level(self, view: BatteryView, now_s: float) -> Level:
+    def level(self, view: BatteryView, now_s: float) -> BatteryLevel:
         """Worst level of the prediction warning, estimate status, diagnostics and health."""
-        sources: list[tuple[int, str, str]] = []
+        sources: list[tuple[Level, str, str]] = []
         eod = view.eod(self.method)
         if eod is not None:
             warning = diagnostic_level(int(eod.reading.warning))
-            sources.append((warning, 'rul', eod.reading.warning_message or LEVEL_LABELS[warning]))
+            sources.append((warning, 'rul', eod.reading.warning_message or warning.name))
         if view.soc is not None:
             status = diagnostic_level(int(view.soc.reading.status))
             sources.append((status, 'estimate',
-                            view.soc.reading.status_message or LEVEL_LABELS[status]))
+                            view.soc.reading.status_message or status.name))
         for d in self.battery_diagnostics(view, now_s):
             stale = ' (stale)' if d.level == _DIAGNOSTIC_STALE else ''
             sources.append((diagnostic_level(int(d.level)), d.name.split('/')[-1],
                             f'{d.message}{stale}'))
-        worst = max((lv for lv, _, _ in sources), default=LEVEL_OK)
+        worst = max((lv for lv, _, _ in sources), default=Level.OK)
         if view.state is not None:
             health = int(view.state.reading.health)
             level, meaning = health_level(health)
@@ -360,8 +358,8 @@ class MonitorState:
             if health not in _WARNING_HEALTH or level > worst:
                 sources.append((level, 'health', meaning))
             worst = max(worst, level)
-        return Level(worst, merge_notes([(src, text) for lv, src, text in sources
-                                         if lv > LEVEL_OK]))
+        return BatteryLevel(worst, merge_notes([(src, text) for lv, src, text in sources
+                                         if lv > Level.OK]))
 
     def all_have_data(self) -> bool:
         """True once there is a battery and each has a SOC estimate (used by `--once`)."""
@@ -376,11 +374,11 @@ HEADERS = ('battery', 'state', 'level', 'SOC ± σ', 'voltage', 'discharge', 'RU
            'method', 'age', 'RUL age')
 
 
-def battery_row(state: MonitorState, view: BatteryView, now_s: float) -> tuple[list[str], Level]:
+def battery_row(state: MonitorState, view: BatteryView, now_s: float) -> tuple[list[str], BatteryLevel]:
     """The table cells of one battery, and its level."""
     condition = state.battery_state(view, now_s)
     if condition == STATE_NO_DATA:
-        return [battery_label(view.key), condition] + ['-'] * (len(HEADERS) - 2), Level(0, ())
+        return [battery_label(view.key), condition] + ['-'] * (len(HEADERS) - 2), BatteryLevel(Level.OK, ())
     level = state.level(view, now_s)
     soc = view.soc.reading if view.soc else None
     measured: SocReading | StateReading | None = (
@@ -404,7 +402,7 @@ def aircraft_line(key: str, received: Received[EodReading], now_s: float) -> str
     r = received.reading
     where = '' if key == '/' else f' {battery_label(key)}'
     text = (f'aircraft{where}: limited by {r.frame_id or "?"}, RUL {format_rul(r)}, '
-            f'{LEVEL_LABELS[diagnostic_level(int(r.warning))]}, '
+            f'{diagnostic_level(int(r.warning)).name}, '
             f'age {format_age(now_s - received.at_s)}')
     return text + (f'; {r.warning_message}' if r.warning_message else '')
 
@@ -434,12 +432,12 @@ def render(state: MonitorState, now_s: float, *, title: str = 'bhm-monitor',
     if not views:
         lines.append('no battery seen yet' + (f' ({empty_hint})' if empty_hint else ''))
     else:
-        rows, levels = [list(HEADERS)], [LEVEL_OK]
+        rows, levels = [list(HEADERS)], [Level.OK]
         for view in views:
             cells, level = battery_row(state, view, now_s)
             rows.append(cells)
             silent = cells[1] == STATE_SILENT
-            levels.append(LEVEL_CRITICAL if silent else level.level)
+            levels.append(Level.CRITICAL if silent else level.level)
         table = _table(rows)
         for text, level in zip(table, levels):
             lines.append(f'{_ANSI[level]}{text}{_ANSI_RESET}' if color and _ANSI[level] else text)

@@ -34,7 +34,7 @@ from sensor_msgs.msg import BatteryState
 
 from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
-from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES, LevelWithHysteresis
+from bhm_nodes.core.alerts import Level, LevelWithHysteresis
 from bhm_nodes.core.alerts import Thresholds
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
@@ -257,7 +257,8 @@ class EstimatorNode(Node):
 
     def on_eod(self, msg: EodPredictionMsg) -> None:
         """Keep the prognoser's warning (it combines its RUL and SOC levels)."""
-        level = int(msg.warning) if int(msg.warning) in (0, LEVEL_LOW, LEVEL_CRITICAL) else 0
+        warning = int(msg.warning)
+        level = Level(warning) if warning in tuple(Level) else Level.OK
         self.eod_warning = (level, str(msg.warning_message), time.monotonic())
         if self.sample_loop is not None:   # as rul_warning() has it
             self.sample_loop.set_rul_warning(level, self.eod_warning[2] + self.eod_timeout_s)
@@ -293,16 +294,16 @@ class EstimatorNode(Node):
                           voltage_v=f'{self.last.voltage_v:.3f}',
                           innovation_v=f'{self.last.innovation_v:.4f}',
                           message_age_s=f'{age:.2f}',
-                          soc_level=LEVEL_NAMES[self.soc_level.level])
+                          soc_level=Level(self.soc_level.level).label)
             rul_level, rul_text = self.rul_warning()
-            values.update(warning_level=LEVEL_NAMES[max(self.soc_level.level, rul_level)])
-            if self.soc_level.level == LEVEL_CRITICAL:
+            values.update(warning_level=Level(max(self.soc_level.level, rul_level)).label)
+            if self.soc_level.level == Level.CRITICAL:
                 status, message = STATUS_ERROR, f'SOC critical: {self.last.soc:.1%}'
-            elif rul_level == LEVEL_CRITICAL:
+            elif rul_level == Level.CRITICAL:
                 status, message = STATUS_ERROR, f'prognoser: {rul_text}'
-            elif self.soc_level.level == LEVEL_LOW:
+            elif self.soc_level.level == Level.WARN:
                 status, message = STATUS_WARN, f'SOC low: {self.last.soc:.1%}'
-            elif rul_level == LEVEL_LOW:
+            elif rul_level == Level.WARN:
                 status, message = STATUS_WARN, f'prognoser: {rul_text}'
             if self.last.status != STATUS_OK and status == STATUS_OK:
                 status, message = self.last.status, self.last.status_message

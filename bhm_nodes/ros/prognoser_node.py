@@ -26,7 +26,7 @@ from rclpy.node import Node
 
 from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
-from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES
+from bhm_nodes.core.alerts import Level
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.prognosis import METHOD_NAMES, EodDistribution, Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN, SocEstimate
@@ -171,11 +171,11 @@ class PrognoserNode(Node):
             values.update(method=self.last.method, rul_s=f'{self.last.rul_mean_s:.1f}',
                           eod_s=f'{self.last.eod_mean_s:.1f}', criterion=self.last.criterion,
                           rul_lower_s=f'{self.last.eod_lower_s - self.last.t_s:.1f}',
-                          rul_level=LEVEL_NAMES[self.warnings.rul_level],
-                          warning_level=LEVEL_NAMES[self.warnings.level])
-            if self.warnings.level == LEVEL_CRITICAL:
+                          rul_level=self.warnings.rul_level.label,
+                          warning_level=self.warnings.level.label)
+            if self.warnings.level == Level.CRITICAL:
                 status, message = STATUS_ERROR, self.warnings.message
-            elif self.warnings.level == LEVEL_LOW:
+            elif self.warnings.level == Level.WARN:
                 status, message = STATUS_WARN, self.warnings.message
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()

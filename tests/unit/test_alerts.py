@@ -5,16 +5,16 @@ import math
 
 import pytest
 
-from bhm_nodes.core.alerts import (LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NONE, BatteryWarnings,
+from bhm_nodes.core.alerts import (Level, BatteryWarnings,
                                    LevelWithHysteresis, Thresholds, WarningConfig)
 
 
 def test_levels_rise_at_once_and_fall_only_past_the_margin() -> None:
     level = LevelWithHysteresis(Thresholds(warn=0.25, critical=0.15, hysteresis=0.02))
-    seq = [(0.5, LEVEL_NONE), (0.249, LEVEL_LOW), (0.26, LEVEL_LOW), (0.269, LEVEL_LOW),
-           (0.271, LEVEL_NONE), (0.1, LEVEL_CRITICAL), (0.16, LEVEL_CRITICAL),
-           (0.171, LEVEL_LOW), (0.16, LEVEL_LOW), (0.149, LEVEL_CRITICAL),
-           (math.nan, LEVEL_CRITICAL), (0.9, LEVEL_NONE)]
+    seq = [(0.5, Level.OK), (0.249, Level.WARN), (0.26, Level.WARN), (0.269, Level.WARN),
+           (0.271, Level.OK), (0.1, Level.CRITICAL), (0.16, Level.CRITICAL),
+           (0.171, Level.WARN), (0.16, Level.WARN), (0.149, Level.CRITICAL),
+           (math.nan, Level.CRITICAL), (0.9, Level.OK)]
     for value, expected in seq:
         assert level.update(value) == expected, value
 
@@ -60,23 +60,23 @@ def warnings(**kw: object) -> BatteryWarnings:
 
 def test_battery_level_is_the_worse_of_soc_and_rul() -> None:
     w = warnings()
-    assert w.update_soc(0.5) == LEVEL_NONE and w.message == ''
-    assert w.update_rul(200.0, 100.0) == LEVEL_LOW          # the lower bound by default
-    assert w.rul_level == LEVEL_LOW and 'RUL lower 100 s low' in w.message
-    assert w.update_soc(0.1) == LEVEL_CRITICAL
+    assert w.update_soc(0.5) == Level.OK and w.message == ''
+    assert w.update_rul(200.0, 100.0) == Level.WARN          # the lower bound by default
+    assert w.rul_level == Level.WARN and 'RUL lower 100 s low' in w.message
+    assert w.update_soc(0.1) == Level.CRITICAL
     assert w.message.startswith('SOC 10.0% critical (threshold 15%)')
-    assert w.update_rul(500.0, 400.0) == LEVEL_CRITICAL      # SOC still critical
-    assert w.rul_level == LEVEL_NONE
+    assert w.update_rul(500.0, 400.0) == Level.CRITICAL      # SOC still critical
+    assert w.rul_level == Level.OK
 
 
 def test_rul_reserve_and_statistic() -> None:
     w = warnings(rul_reserve_s=300.0, rul_statistic='mean')
-    assert w.update_rul(400.0, 10.0) == LEVEL_LOW            # 100 s left after the reserve
+    assert w.update_rul(400.0, 10.0) == Level.WARN            # 100 s left after the reserve
     assert 'after the 300 s reserve' in w.message
-    assert w.update_rul(350.0, math.nan) == LEVEL_CRITICAL
+    assert w.update_rul(350.0, math.nan) == Level.CRITICAL
     w = warnings()
-    assert w.update_rul(100.0, math.nan) == LEVEL_LOW         # no bound: the mean is used
-    assert w.update_rul(math.nan, math.nan) == LEVEL_LOW      # NaN keeps the level
+    assert w.update_rul(100.0, math.nan) == Level.WARN         # no bound: the mean is used
+    assert w.update_rul(math.nan, math.nan) == Level.WARN      # NaN keeps the level
     with pytest.raises(ValueError, match='rul_statistic'):
         warnings(rul_statistic='median')
     with pytest.raises(ValueError, match='rul_reserve_s'):

@@ -7,7 +7,8 @@ import sys
 
 import pytest
 
-from bhm_nodes.ground_station.view import (LEVEL_CRITICAL, LEVEL_OK, LEVEL_WARN, DiagnosticReading,
+from bhm_nodes.core.alerts import Level
+from bhm_nodes.ground_station.view import (DiagnosticReading,
                                     EodReading, MonitorState, PublisherQos, SocReading,
                                     StateReading, accepts, battery_from_topic, battery_key,
                                     format_age, format_rul, format_soc, render, subscription_qos)
@@ -122,20 +123,20 @@ def test_battery_namespaces_from_topic_names() -> None:
 def test_level_is_the_worst_of_prediction_estimate_diagnostics_and_health() -> None:
     state = MonitorState(silence_s=3.0)
     state.on_soc('/b1', soc(), now_s=10.0)
-    assert state.level(state.batteries['/b1'], 10.0).level == LEVEL_OK
+    assert state.level(state.batteries['/b1'], 10.0).level == Level.OK
     state.on_eod('/b1', eod(warning=1, message='RUL 100 s below the low threshold'), 10.0)
     level = state.level(state.batteries['/b1'], 10.0)
-    assert (level.level, level.notes) == (LEVEL_WARN, ('rul: RUL 100 s below the low threshold',))
+    assert (level.level, level.notes) == (Level.WARN, ('rul: RUL 100 s below the low threshold',))
     state.on_diagnostics([DiagnosticReading('bhm/b1/estimator', 2, 'SOC critical: 12.0%')], 10.0)
     level = state.level(state.batteries['/b1'], 10.5)
-    assert level.level == LEVEL_CRITICAL and 'estimator: SOC critical: 12.0%' in level.notes
+    assert level.level == Level.CRITICAL and 'estimator: SOC critical: 12.0%' in level.notes
     block = render(state, 10.5)
     assert row(block, 'b1')[2] == 'CRITICAL' and '  b1: estimator: SOC critical: 12.0%' in block
     # A status older than the silence time no longer counts; the prediction's warning still does.
-    assert state.level(state.batteries['/b1'], 13.6).level == LEVEL_WARN
+    assert state.level(state.batteries['/b1'], 13.6).level == Level.WARN
     state.on_state('/b1', StateReading(22.4, 18.0, health=2), 14.0)     # OVERHEAT
     level = state.level(state.batteries['/b1'], 14.0)
-    assert level.level == LEVEL_CRITICAL and 'health: OVERHEAT' in level.notes
+    assert level.level == Level.CRITICAL and 'health: OVERHEAT' in level.notes
 
 
 def test_a_warning_passed_on_by_several_nodes_is_one_note() -> None:
@@ -155,7 +156,7 @@ def test_a_warning_passed_on_by_several_nodes_is_one_note() -> None:
     alone = MonitorState()
     alone.on_state('/b2', StateReading(20.0, 20.0, health=3), now_s=0.0)
     level = alone.level(alone.batteries['/b2'], 0.0)
-    assert (level.level, level.notes) == (LEVEL_CRITICAL, ('health: DEAD',))
+    assert (level.level, level.notes) == (Level.CRITICAL, ('health: DEAD',))
     state.on_diagnostics([DiagnosticReading('bhm/b1/estimator', 1, 'SOC low: 20.0%'),
                           DiagnosticReading('bhm/b1/prognoser', 2, 'SOC critical: 20.0%')], 0.0)
     notes = state.level(state.batteries['/b1'], 0.0).notes
@@ -170,7 +171,7 @@ def test_the_estimate_status_counts_and_unknown_codes_are_warnings() -> None:
     state.on_state('/b1', StateReading(22.0, 10.0, health=42), now_s=0.0)
     state.on_eod('/b1', eod(warning=7), now_s=0.0)
     level = state.level(state.batteries['/b1'], 0.0)
-    assert level.level == LEVEL_WARN and 'health: unknown code 42' in level.notes
+    assert level.level == Level.WARN and 'health: unknown code 42' in level.notes
 
 
 def test_diagnostics_of_unrelated_nodes_and_batteries_are_ignored() -> None:
@@ -183,7 +184,7 @@ def test_diagnostics_of_unrelated_nodes_and_batteries_are_ignored() -> None:
         DiagnosticReading('bhm//estimator', 2, 'empty id'),
         DiagnosticReading('', 2, 'no name'),
     ], now_s=0.0)
-    assert state.level(state.batteries['/b1'], 0.0).level == LEVEL_OK
+    assert state.level(state.batteries['/b1'], 0.0).level == Level.OK
 
 
 def test_diagnostics_match_the_battery_id_when_it_differs_from_the_namespace() -> None:
@@ -192,7 +193,7 @@ def test_diagnostics_match_the_battery_id_when_it_differs_from_the_namespace() -
     state.on_diagnostics([DiagnosticReading('bhm/pack_a/prognoser', 1, 'RUL low: 100 s'),
                           DiagnosticReading('bhm/drone1/front/estimator', 3, 'old')], 0.0)
     level = state.level(state.batteries['/drone1/front'], 0.0)
-    assert level.level == LEVEL_WARN
+    assert level.level == Level.WARN
     assert set(level.notes) == {'prognoser: RUL low: 100 s', 'estimator: old (stale)'}
 
 
