@@ -62,7 +62,7 @@ class Link:
             raise LinkError(f'{self.url}: sending {message.get_type()} failed: {err}') from err
 
     def send_battery_status(self, fields: dict[str, Any]) -> None:
-        """Send one BATTERY_STATUS from `bhm_nodes.mavlink.battery.battery_status_fields`."""
+        """Send one BATTERY_STATUS from `bhm_nodes.mavlink.battery_fields.battery_status_fields`."""
         self.send(self.mav.battery_status_encode(**fields))
 
     def send_heartbeat(self) -> None:

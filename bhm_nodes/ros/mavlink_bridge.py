@@ -16,7 +16,7 @@ as sensor_msgs/BatteryState on `<input_namespaces[k]>/battery/state` (one namesp
 one shared topic, told apart by `location` 'id<N>', as MAVROS does), stamped with this node's
 clock on arrival (the message has no time of its own). SYS_STATUS stands for battery 0 while no
 BATTERY_STATUS of id 0 comes (`input_sys_status`). All the packing and unpacking is
-`bhm_nodes.mavlink.battery`; docs/mavlink.md says what PX4, ArduPilot and the ground stations do
+`bhm_nodes.mavlink.battery_fields`; docs/mavlink.md says what PX4, ArduPilot and the ground stations do
 with these messages.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ from sensor_msgs.msg import BatteryState
 from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN
-from bhm_nodes.mavlink import battery as mav
+from bhm_nodes.mavlink import battery_fields as mav
 from bhm_nodes.mavlink.link import Link, LinkError
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (INTERNAL_QOS, ConfigError, Param, SinceLastReport, Throttle,

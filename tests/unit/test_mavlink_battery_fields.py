@@ -1,4 +1,4 @@
-"""bhm_nodes.mavlink.battery: BATTERY_STATUS fields round trip through a real pymavlink encoder
+"""bhm_nodes.mavlink.battery_fields: BATTERY_STATUS fields round trip through a real pymavlink encoder
 and parser, edge values, and no ROS import."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bhm_nodes.mavlink import battery as mav
+from bhm_nodes.mavlink import battery_fields as mav
 
 
 def round_trip(report: mav.BatteryReport) -> mav.BatteryReading:
@@ -64,7 +64,7 @@ def test_unknowns_and_limits() -> None:
 
 
 def test_imports_no_ros() -> None:
-    code = ('import sys, bhm_nodes.mavlink.battery, bhm_nodes.mavlink.link\n'
+    code = ('import sys, bhm_nodes.mavlink.battery_fields, bhm_nodes.mavlink.link\n'
             "print(','.join(m for m in sys.modules if m.split('.')[0] == 'rclpy'"
             " or m.split('.')[0].endswith('_msgs')))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
