@@ -28,7 +28,7 @@ from bhm_nodes.models import BatteryModel
 
 FloatArray = NDArray[np.float64]
 
-ESTIMATOR_NAMES = ('cc', 'ekf', 'ukf', 'ekf_joint', 'ukf_joint')
+ESTIMATOR_NAMES = ('cc', 'ekf', 'ukf', 'ekf_joint', 'ukf_joint', 'ekf_ffrls')
 JOINT_SUFFIX = '_joint'
 
 
@@ -256,7 +256,8 @@ def make_estimator(name: str, model: BatteryModel, tuning: FilterTuning) -> _Est
     `ekf_joint` and `ukf_joint` run the filter on the model augmented with a resistance factor
     (`bhm_nodes.core.adaptive`): SOC and the ohmic resistance are estimated together, so a
     resistance drifting during the flight is not read as lost charge. Their `model` is the
-    augmented one (one more state, `r0_scale`).
+    augmented one (one more state, `r0_scale`). `ekf_ffrls` is the EKF whose Thevenin R0, Rp
+    and Cp follow an online FFRLS identification (`bhm_nodes.core.coestimation`).
     """
     if name in ('ekf' + JOINT_SUFFIX, 'ukf' + JOINT_SUFFIX):
         return make_estimator(name.removesuffix(JOINT_SUFFIX), ResistanceAugmentedModel(model),
@@ -267,6 +268,9 @@ def make_estimator(name: str, model: BatteryModel, tuning: FilterTuning) -> _Est
         return ExtendedKalmanFilter(model, tuning)
     if name == 'ukf':
         return UnscentedKalmanFilter(model, tuning)
+    if name == 'ekf_ffrls':
+        from bhm_nodes.core.coestimation import FfrlsKalmanFilter   # it builds on this module
+        return FfrlsKalmanFilter(model, tuning)
     msg = f'unknown estimator {name!r}; expected one of {", ".join(ESTIMATOR_NAMES)}'
     raise ValueError(msg)
 

@@ -41,6 +41,8 @@ def warm_up() -> float:
         current_for_power(model, x, 10.0)
         simulate(model, x[0], 1.0, current_a=np.ones(3))
         for name in ESTIMATOR_NAMES:
+            if name == 'ekf_ffrls' and model.name != 'thevenin':
+                continue   # Thevenin files only; its steps are the EKF's kernels
             estimator = make_estimator(name, model, battery.tuning)
             estimator.step(1.0, 1.0, float(estimator.model.voltage(estimator.x, 1.0)))
             _ = estimator.soc_std

@@ -126,3 +126,19 @@ def measure(p, x, i, h):
         h[j] = -1.0
     e, r0 = source(p, x)
     return e - r0 * i
+
+
+def retune(nominal, out, s, r0_ohm, r_ohm, c_f):
+    """Write into `out` the parameters `nominal` with the r0, r_j and c_j tables scaled so that at
+    SOC `s` they take the values given (`r_ohm`, `c_f`: one per branch); the SOC shape of each
+    table is kept. Not compiled: an online identifier calls it when it has new values."""
+    n, k = int(nominal[1]), int(nominal[4])
+    targets = [r0_ohm, *r_ohm, *c_f]
+    if len(targets) != 2 * n + 1:
+        msg = f'expected r0 and {n} resistances and capacitances, got {len(targets)} values'
+        raise ValueError(msg)
+    out[:] = nominal
+    for which, target in enumerate(targets):
+        start = HEADER + k * (which + 1)
+        base = float(tables.value(nominal, HEADER, start, k, s))
+        out[start:start + k] = nominal[start:start + k] * (float(target) / base)

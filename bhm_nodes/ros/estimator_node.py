@@ -82,8 +82,11 @@ class EstimatorNode(Node):
         check_sample_path(p['sample_path'])
         self.battery = battery_from_param(p['battery_file'])
         initial = None if p['initial_soc'] < 0 else p['initial_soc']
-        self.tracker = SocTracker(self.battery, TrackerConfig(
-            estimator=p['estimator'], initial_soc=initial, max_gap_s=p['max_gap_s']))
+        try:
+            self.tracker = SocTracker(self.battery, TrackerConfig(
+                estimator=p['estimator'], initial_soc=initial, max_gap_s=p['max_gap_s']))
+        except ValueError as err:   # an estimator that does not fit the battery's model
+            raise ConfigError(f"parameter 'estimator': {err}") from err
         try:
             self.soc_level = LevelWithHysteresis(Thresholds(
                 p['soc_warn'], p['soc_critical'], p['soc_hysteresis']))

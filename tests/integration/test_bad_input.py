@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from bhm_nodes.core.battery import load_battery
 from bhm_nodes.core.tracker import SKIP_KINDS
-from bhm_nodes.config.share import packaged_battery_file, sample_bag
+from bhm_nodes.config.share import packaged_battery_file, sample_bag, share_file
 
 from .conftest import BIN, Graph, Probe
 
@@ -135,6 +135,15 @@ def test_a_bad_parameter_stops_the_node_with_one_clear_line(
     lines = fatal_lines(result)
     assert len(lines) == 1 and message in lines[0], result.stdout + result.stderr
     assert 'Traceback' not in result.stderr
+
+
+def test_ekf_ffrls_on_a_battery_without_one_rc_branch_is_one_clear_line(
+        ros_env: dict[str, str]) -> None:
+    rc2 = share_file('config', 'battery_paper001_uav.yaml')
+    result = run_node('estimator', ros_env, 'estimator:=ekf_ffrls', f'battery_file:={rc2}')
+    assert result.returncode == 1
+    (line,) = fatal_lines(result)
+    assert 'needs a Thevenin model' in line and 'Traceback' not in result.stderr
 
 
 def test_a_recorder_with_a_bad_executor_creates_no_bag(ros_env: dict[str, str],
