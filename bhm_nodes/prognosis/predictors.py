@@ -308,9 +308,8 @@ class RecentLoad:
         if not math.isfinite(mean):
             msg = 'no load in the window yet and no fallback load'
             raise ValueError(msg)
-        plan = constant_load(max(mean, 0.0), kind)
-        return FlightPlan(legs=plan.legs, uncertainty=uncertainty, after_last_leg='repeat',
-                          name='recent_mean_load')
+        return constant_load(max(mean, 0.0), kind, uncertainty=uncertainty,
+                             name='recent_mean_load')
 
 
 __all__ = ['KIND_CURRENT', 'KIND_POWER', 'LOAD_SIGMA', 'MonteCarloPredictor', 'Predictor',

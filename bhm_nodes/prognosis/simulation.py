@@ -69,10 +69,12 @@ class EodSimulation:
         return np.isfinite(self.time_to_eod_s)
 
 
-def constant_load(value: float, kind: str = KIND_CURRENT) -> FlightPlan:
-    """A plan holding one load for ever (A or W as `kind` says, discharge positive)."""
-    leg = FlightLeg(duration_s=1.0, kind=kind, value=float(value), name='constant')
-    return FlightPlan(legs=(leg,), uncertainty=0.0, after_last_leg='repeat', name='constant')
+def constant_load(value: float, kind: str = KIND_CURRENT, *, uncertainty: float = 0.0,
+                  name: str = 'constant') -> FlightPlan:
+    """A plan holding one load for ever (A or W as `kind` says, discharge positive), with the
+    multiplier half-width `uncertainty`."""
+    leg = FlightLeg(duration_s=1.0, kind=kind, value=float(value), name=name)
+    return FlightPlan(legs=(leg,), uncertainty=uncertainty, after_last_leg='repeat', name=name)
 
 
 def simulate_to_eod(model: BatteryModel, x0: ArrayLike, load: FlightPlan, cut_off: CutOff, *,
