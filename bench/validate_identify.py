@@ -20,17 +20,16 @@ import time
 from pathlib import Path
 import numpy as np
 
-from bhm_nodes.core.battery import Battery, load_battery
-from bhm_nodes.identify.hppc import (
-    IdentifyConfig, Identification, battery_document, fit_report, identify_hppc,
-    simulate_battery, validate)
+from bhm_nodes.core.battery import Battery, load_battery, write_battery_file
+from bhm_nodes.identify.battery_file import battery_document
+from bhm_nodes.identify.hppc import IdentifyConfig, Identification, identify_hppc
+from bhm_nodes.identify.report import fit_report, simulate_battery, validate
 from bhm_nodes.identify.ocv_fit import OcvShape, slow_branch
 from bhm_nodes.identify.plot import plot_identification
 from bhm_nodes.identify.readers import read_arbin, read_test_file
 from bhm_nodes.recordings.recording import Recording
 from bhm_nodes.sim.pybamm_cell import (
     PybammCell, delivered_ah, drone_steps, hppc_steps, pybamm_cell, run_experiment, slow_steps)
-from bhm_nodes.tools.identify import write_battery_yaml
 
 DATA = Path(__file__).resolve().parents[1].parent / 'shared' / 'data' / \
     'lg_hg2_btc_oxford_brookes'
@@ -40,7 +39,7 @@ HEAT_TRANSFER_W_M2K = 25.0   # forced air on a flying drone's pack: set delibera
 def write_and_load(ident: Identification, folder: Path, name: str) -> Battery:
     """The product's one path: battery file written, then loaded by `load_battery`."""
     path = folder / f'{name}.yaml'
-    write_battery_yaml(battery_document(ident, name=name), path)
+    write_battery_file(battery_document(ident, name=name), path)
     return load_battery(path)
 
 

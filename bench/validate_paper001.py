@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from bhm_nodes.core.battery import Battery, load_battery
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import FlightPlan, load_flight_plan
-from bhm_nodes.models import Rc2Model, simulate
+from bhm_nodes.models import RcModel, simulate
 from bhm_nodes.core.prognostics import PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
 from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
@@ -95,12 +95,12 @@ def mission_power(plan: FlightPlan, dt_s: float, scale: float) -> FloatArray:
     return scale * values
 
 
-def perturbed(model: Rc2Model, *, capacity: float, resistance: float) -> Rc2Model:
+def perturbed(model: RcModel, *, capacity: float, resistance: float) -> RcModel:
     """`model` with its capacity and every resistance scaled (capacitances unchanged)."""
     def times(values: tuple[float, ...]) -> tuple[float, ...]:
         return tuple(resistance * v for v in values)
     return replace(model, capacity_ah=capacity * model.capacity_ah, r0_ohm=times(model.r0_ohm),
-                   r1_ohm=times(model.r1_ohm), r2_ohm=times(model.r2_ohm))
+                   r_ohm=tuple(times(r) for r in model.r_ohm))
 
 
 def rich_cell(battery: Battery, mean_current_a: float) -> TruthCell:
@@ -110,7 +110,7 @@ def rich_cell(battery: Battery, mean_current_a: float) -> TruthCell:
     default (40 A for a 6 Ah pack): the same current density.
     """
     model = battery.model
-    if not isinstance(model, Rc2Model):
+    if not isinstance(model, RcModel) or model.n_branches != 2:
         msg = f'the rich truth needs an rc2 battery, got {model.name!r}'
         raise ValueError(msg)
     base = TruthCell(ocv=model.ocv, capacity_ah=0.97 * model.capacity_ah, series=battery.series,
@@ -123,14 +123,14 @@ def rich_cell(battery: Battery, mean_current_a: float) -> TruthCell:
     return replace(
         base, exchange_current_a=i0,
         r0_ohm=(float(model.resistance_ohm(0.5)) - bv_ohm) / (1.0 + base.r0_low_soc_gain * low),
-        r1_ohm=model.r1_ohm[0] / (1.0 + 0.8 * low), tau1_s=float(tau1),
-        r2_ohm=model.r2_ohm[0] / (1.0 + 0.5 * low), tau2_s=float(tau2))
+        r1_ohm=model.r_ohm[0][0] / (1.0 + 0.8 * low), tau1_s=float(tau1),
+        r2_ohm=model.r_ohm[1][0] / (1.0 + 0.5 * low), tau2_s=float(tau2))
 
 
 def simulate_truth(kind: str, battery: Battery, power_w: FloatArray) -> Truth:
     """Run the mission's power through the truth `kind` from SOC 0.95, at the fine step."""
     model = battery.model
-    if not isinstance(model, Rc2Model):
+    if not isinstance(model, RcModel) or model.n_branches != 2:
         msg = f'{BATTERY_FILE.name}: expected an rc2 model, got {model.name!r}'
         raise ValueError(msg)
     if kind == 'rich':

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bhm_nodes.core.battery import Battery, load_battery
-from bhm_nodes.models import TheveninModel, simulate
+from bhm_nodes.models import RcModel, simulate
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig
 from bhm_nodes.recordings.recording import Recording
 
@@ -131,7 +131,7 @@ def step_resistance(flight: Flight) -> tuple[float, int]:
     return float(-np.sum(dv[steps] * di[steps]) / np.sum(di[steps] ** 2)), int(steps.sum())
 
 
-def open_loop_voltage(model: TheveninModel, flight: Flight) -> FloatArray:
+def open_loop_voltage(model: RcModel, flight: Flight) -> FloatArray:
     """Model voltage over the flight from the rested state at the first voltage (no filter)."""
     soc0 = float(model.ocv.soc_from_voltage(flight.voltage_v[0]))
     current = 0.5 * (flight.current_a[1:] + flight.current_a[:-1])
@@ -145,7 +145,7 @@ def identify(battery: Battery, flights: dict[int, Flight]) -> None:
     from scipy.optimize import least_squares
 
     model = battery.model
-    if not isinstance(model, TheveninModel):
+    if not isinstance(model, RcModel) or model.n_branches != 1:
         msg = f'--identify fits a thevenin model, the file has {model.name!r}'
         raise ValueError(msg)
     for k, flight in flights.items():
@@ -155,8 +155,8 @@ def identify(battery: Battery, flights: dict[int, Flight]) -> None:
               ' mOhm')
     r0, _ = step_resistance(flights[1])
 
-    def build(p: FloatArray) -> TheveninModel:
-        return replace(model, r0_ohm=r0, rp_ohm=float(p[0]), cp_f=float(p[1] / p[0]))
+    def build(p: FloatArray) -> RcModel:
+        return replace(model, r0_ohm=(r0,), r_ohm=((float(p[0]),),), c_f=((float(p[1] / p[0]),),))
 
     def residual(p: FloatArray) -> FloatArray:
         return open_loop_voltage(build(p), flights[1]) - flights[1].voltage_v

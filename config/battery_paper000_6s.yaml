@@ -24,8 +24,8 @@ model:
   type: thevenin
   level: pack             # parameters below are for the pack
   r0_ohm: 0.0703
-  rp_ohm: 0.0481
-  cp_f: 750.6747          # tau = rp * cp = 36.1 s
+  r1_ohm: 0.0481
+  c1_f: 750.6747          # tau = r1 * c1 = 36.1 s
 ocv:
   type: polynomial
   level: cell
@@ -35,7 +35,7 @@ limits:
   v_max_v: 25.2
   soc_floor: 0.2
 filter:
-  initial_std: [0.05, 0.05]                 # soc (fraction), up_v (V)
+  initial_std: [0.05, 0.05]                 # soc (fraction), v1_v (V)
   process_noise_density: [2.0e-8, 5.0e-3]  # soc^2/s, V^2/s (eq 15 values, taken per second)
   voltage_noise_std_v: 0.05
   current_noise_std_a: 0.3

@@ -30,8 +30,8 @@ model:
   type: thevenin
   level: pack
   r0_ohm: 0.0217          # current steps of flight 1
-  rp_ohm: 0.01925         # least squares on flight 1 (R0 held)
-  cp_f: 289.0             # tau = rp * cp = 5.57 s
+  r1_ohm: 0.01925         # least squares on flight 1 (R0 held)
+  c1_f: 289.0             # tau = r1 * c1 = 5.57 s
 ocv:
   type: polynomial
   level: cell
@@ -41,7 +41,7 @@ limits:
   v_max_v: 25.2
   soc_floor: 0.2
 filter:
-  initial_std: [0.05, 0.05]                 # soc (fraction), up_v (V)
+  initial_std: [0.05, 0.05]                 # soc (fraction), v1_v (V)
   process_noise_density: [2.0e-6, 1.5e-3]  # soc^2/s, V^2/s (see assumptions)
   voltage_noise_std_v: 0.15
   current_noise_std_a: 0.5

@@ -54,7 +54,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-import yaml
+
+from bhm_nodes.config.schema import number, reject_unknown
+from bhm_nodes.config.yaml_files import read_yaml_file, YamlFileError
 
 FloatArray = NDArray[np.float64]
 
@@ -414,28 +416,6 @@ _ENERGY_KEYS = ('mode', 'payload_kg', 'speed_kmh', 'speed_mps', 'climb_rate_mps'
                 'descent_rate_mps', 'headwind_factor') + _VEHICLE_KEYS
 
 
-def _unknown(section: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
-    extra = sorted(str(k) for k in section if k not in allowed)
-    if extra:
-        msg = f'{where}: unknown key(s) {extra}; allowed: {list(allowed)}'
-        raise FlightPlanError(msg)
-
-
-def _num(section: dict[str, Any], key: str, where: str, *, positive: bool = False,
-         nonnegative: bool = False) -> float:
-    value = section[key]
-    if not _finite(value):
-        msg = f'{where}.{key} must be a finite number, got {value!r}'
-        raise FlightPlanError(msg)
-    if positive and value <= 0:
-        msg = f'{where}.{key} must be a positive number, got {value!r}'
-        raise FlightPlanError(msg)
-    if nonnegative and value < 0:
-        msg = f'{where}.{key} must be a number >= 0, got {value!r}'
-        raise FlightPlanError(msg)
-    return float(value)
-
-
 def _vehicle(section: dict[str, Any], where: str) -> dict[str, Any]:
     """The vehicle keys of `section`, type-checked (the cross-field rules are Vehicle's)."""
     out: dict[str, Any] = {}
@@ -449,7 +429,7 @@ def _vehicle(section: dict[str, Any], where: str) -> dict[str, Any]:
                 raise FlightPlanError(msg)
             out[key] = value
         else:
-            out[key] = _num(section, key, where)
+            out[key] = number(section, key, where)
     return out
 
 
@@ -469,7 +449,7 @@ def _energy_leg(leg: dict[str, Any], vehicle_defaults: dict[str, Any], where: st
     if not isinstance(em, dict):
         msg = f'{em_where} must be a mapping, got {type(em).__name__}'
         raise FlightPlanError(msg)
-    _unknown(em, _ENERGY_KEYS, em_where)
+    reject_unknown(em, _ENERGY_KEYS, em_where)
     mode = em.get('mode', 'cruise')
     if mode not in ENERGY_MODES:
         msg = f'{em_where}.mode must be one of {list(ENERGY_MODES)}, got {mode!r}'
@@ -483,7 +463,8 @@ def _energy_leg(leg: dict[str, Any], vehicle_defaults: dict[str, Any], where: st
     except ValueError as err:
         msg = f'{em_where} (vehicle): {err}'
         raise FlightPlanError(msg) from err
-    payload = _num(em, 'payload_kg', em_where, nonnegative=True) if 'payload_kg' in em else 0.0
+    payload = (number(em, 'payload_kg', em_where, nonnegative=True) if 'payload_kg' in em
+               else 0.0)
     allowed_by_mode = {
         'cruise': ('speed_kmh', 'speed_mps', 'headwind_factor'),
         'hover': (),
@@ -513,9 +494,9 @@ def _energy_leg(leg: dict[str, Any], vehicle_defaults: dict[str, Any], where: st
         raise FlightPlanError(msg)
     if mode == 'cruise':
         speed_key = _exactly_one(em, ('speed_kmh', 'speed_mps'), em_where)
-        speed = _num(em, speed_key, em_where, positive=True)
+        speed = number(em, speed_key, em_where, positive=True)
         speed_kmh = speed if speed_key == 'speed_kmh' else speed * KMH_PER_MPS
-        hwf = _num(em, 'headwind_factor', em_where) if 'headwind_factor' in em else 0.0
+        hwf = number(em, 'headwind_factor', em_where) if 'headwind_factor' in em else 0.0
         try:
             _check_headwind(hwf)
         except ValueError as err:
@@ -530,7 +511,7 @@ def _energy_leg(leg: dict[str, Any], vehicle_defaults: dict[str, Any], where: st
             note += (f', floored at {vehicle.cruise_min_hover_fraction:g} x hover power '
                      f'-> {power:.1f} W')
         if duration_key == 'distance_km':
-            distance = _num(leg, 'distance_km', where, positive=True)
+            distance = number(leg, 'distance_km', where, positive=True)
             duration = distance / (speed_kmh * (1.0 - hwf)) * 3600.0
             note += (f'; {distance:g} km at a ground speed of {speed_kmh * (1.0 - hwf):g} km/h '
                      f'(HWF {hwf:g}) -> {duration:.1f} s')
@@ -544,7 +525,7 @@ def _energy_leg(leg: dict[str, Any], vehicle_defaults: dict[str, Any], where: st
         if rate_key not in em:
             msg = f'{em_where}.{rate_key} is needed for mode {mode!r}'
             raise FlightPlanError(msg)
-        rate = _num(em, rate_key, em_where, positive=True)
+        rate = number(em, rate_key, em_where, positive=True)
         if mode == 'climb':
             power = climb_power_w(vehicle, climb_rate_mps=rate, payload_kg=payload)
             note = (f'climb at {rate:g} m/s, momentum theory: m = {mass:g} kg, '
@@ -555,11 +536,11 @@ def _energy_leg(leg: dict[str, Any], vehicle_defaults: dict[str, Any], where: st
             note = (f'descent at {rate:g} m/s: hover power (vortex-ring state), m = {mass:g} kg '
                     f'-> {power:.1f} W')
         if duration_key == 'height_m':
-            height = _num(leg, 'height_m', where, positive=True)
+            height = number(leg, 'height_m', where, positive=True)
             duration = height / rate
             note += f'; {height:g} m at {rate:g} m/s -> {duration:.1f} s'
     if duration_key == 'duration_s':
-        duration = _num(leg, 'duration_s', where, positive=True)
+        duration = number(leg, 'duration_s', where, positive=True)
     if share != 1.0:
         note += f'; x power_share {share:g}'
     return FlightLeg(duration_s=duration, kind=KIND_POWER, value=power * share, name=name,
@@ -571,7 +552,7 @@ def _leg(leg: Any, k: int, vehicle_defaults: dict[str, Any]) -> FlightLeg:
     if not isinstance(leg, dict):
         msg = f'{where} must be a mapping, got {type(leg).__name__}'
         raise FlightPlanError(msg)
-    _unknown(leg, _LEG_KEYS, where)
+    reject_unknown(leg, _LEG_KEYS, where)
     name = str(leg.get('name', f'leg{k}'))
     note = str(leg.get('note', '')).strip()
     load_key = _exactly_one(leg, ('power_w', 'current_a', 'energy_model'), where)
@@ -585,8 +566,8 @@ def _leg(leg: Any, k: int, vehicle_defaults: dict[str, Any]) -> FlightLeg:
     if 'duration_s' not in leg:
         msg = f'{where}.duration_s is missing'
         raise FlightPlanError(msg)
-    duration = _num(leg, 'duration_s', where, positive=True)
-    value = _num(leg, load_key, where, nonnegative=True)
+    duration = number(leg, 'duration_s', where, positive=True)
+    value = number(leg, load_key, where, nonnegative=True)
     kind = KIND_POWER if load_key == 'power_w' else KIND_CURRENT
     return FlightLeg(duration_s=duration, kind=kind, value=value, name=name, note=note)
 
@@ -606,12 +587,12 @@ def flight_plan_from_dict(data: Any, *, origin: str = '<dict>') -> FlightPlan:
         if not isinstance(data, dict):
             msg = f'a flight plan must be a YAML mapping, got {type(data).__name__}'
             raise FlightPlanError(msg)
-        _unknown(data, _TOP_KEYS, 'plan')
+        reject_unknown(data, _TOP_KEYS, '')
         vehicle_section = data.get('vehicle', {})
         if not isinstance(vehicle_section, dict):
             msg = f'vehicle must be a mapping, got {type(vehicle_section).__name__}'
             raise FlightPlanError(msg)
-        _unknown(vehicle_section, _VEHICLE_KEYS, 'vehicle')
+        reject_unknown(vehicle_section, _VEHICLE_KEYS, 'vehicle')
         vehicle_defaults = _vehicle(vehicle_section, 'vehicle')
         if 'mass_kg' in vehicle_defaults:       # a complete vehicle: check it up front
             try:
@@ -624,7 +605,7 @@ def flight_plan_from_dict(data: Any, *, origin: str = '<dict>') -> FlightPlan:
             msg = f'legs must be a non-empty list of legs, got {legs!r}'
             raise FlightPlanError(msg)
         built = tuple(_leg(leg, k, vehicle_defaults) for k, leg in enumerate(legs))
-        uncertainty = (_num(data, 'uncertainty', 'plan') if 'uncertainty' in data else 0.3)
+        uncertainty = (number(data, 'uncertainty', 'plan') if 'uncertainty' in data else 0.3)
         after = data.get('after_last_leg', 'repeat')
         return FlightPlan(legs=built, uncertainty=uncertainty, after_last_leg=after,
                           name=str(data.get('name', '')),
@@ -635,16 +616,10 @@ def flight_plan_from_dict(data: Any, *, origin: str = '<dict>') -> FlightPlan:
 
 
 def load_flight_plan(path: str | Path) -> FlightPlan:
-    """Read and validate a flight-plan YAML file."""
+    """Read and validate a flight-plan YAML file (read with the limits of `yaml_files`)."""
     file = Path(path)
     try:
-        text = file.read_text(encoding='utf-8')
-    except OSError as err:
-        msg = f'cannot read flight plan {str(file)!r}: {err.strerror}'
-        raise FlightPlanError(msg) from err
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        msg = f'flight plan {str(file)!r} is not valid YAML: {err}'
-        raise FlightPlanError(msg) from err
+        data = read_yaml_file(file, what='flight plan')
+    except YamlFileError as err:
+        raise FlightPlanError(str(err)) from None
     return flight_plan_from_dict(data, origin=repr(str(file)))

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bhm_nodes.identify.hppc import Identification, Simulation
+from bhm_nodes.identify.hppc import Identification
+from bhm_nodes.identify.report import Simulation
 
 
 def plot_identification(ident: Identification, sim: Simulation, path: str | Path) -> Path:

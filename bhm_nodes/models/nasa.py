@@ -5,12 +5,14 @@ The terminal voltage has no instantaneous ohmic term (`source_and_resistance` gi
 the `Rs, Cs` pair gives the fast drop. A step holds the parasitic current `v/Rp` at its
 start-of-step value and advances each branch by its exact exponential solution with `Rcp`,
 `Ccp` at the step's mid-point SOC. The SOC functions are evaluated at the SOC clipped to [0, 1]:
-the model is identified only there. The kernels are in `bhm_nodes.models.nasa_kernels`.
+the model is identified only there. The kernels are in `bhm_nodes.models.nasa_kernels`;
+`NASA_SCHEMA` says how a battery file writes the model and scales a cell to a pack.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from bhm_nodes.models import nasa_kernels
 from bhm_nodes.models.base import CompiledModel, SECONDS_PER_HOUR
 from bhm_nodes.models.rc import check_positive
+from bhm_nodes.models.schema import ModelSchema, ModelValues, Parameter, Value
 
 FloatArray = NDArray[np.float64]
 
@@ -110,3 +113,42 @@ class NasaCircuitModel(CompiledModel):
         s = np.asarray(soc, dtype=float)
         return np.stack([self.qmax_c - self.cmax_c * (1.0 - s), np.zeros_like(s),
                          np.zeros_like(s)], axis=-1)
+
+
+# The cell-to-pack scaling keeps every capacitor voltage x Ns and every time constant: charges
+# x Np, capacitances x Np/Ns, resistances x Ns/Np, the exponents on SOC unchanged.
+_PARAMETERS = (
+    Parameter('qmax_c', 'C', 'charge'),
+    Parameter('cmax_c', 'C', 'charge'),
+    Parameter('ccb0_f', 'F', 'capacitance', positive=False),
+    Parameter('ccb1_f', 'F', 'capacitance', positive=False),
+    Parameter('ccb2_f', 'F', 'capacitance', positive=False),
+    Parameter('ccb3_f', 'F', 'capacitance', positive=False),
+    Parameter('rs_ohm', 'Ohm', 'resistance'),
+    Parameter('cs_f', 'F', 'capacitance'),
+    Parameter('rcp0_ohm', 'Ohm', 'resistance', positive=False),
+    Parameter('rcp1_ohm', 'Ohm', 'resistance', positive=False),
+    Parameter('rcp2', '1', 'none', positive=False),
+    Parameter('ccp0_f', 'F', 'capacitance', positive=False),
+    Parameter('ccp1_f', 'F', 'capacitance', positive=False),
+    Parameter('ccp2', '1', 'none', positive=False),
+    Parameter('rp_ohm', 'Ohm', 'resistance'),
+)
+
+
+def _build(read: ModelValues) -> NasaCircuitModel:
+    return NasaCircuitModel(**{key: float(v) for key, v in read.values.items()})  # type: ignore
+
+
+def _export(model: NasaCircuitModel, level: str, series: int,
+            parallel: int) -> tuple[dict[str, Value], tuple[float, ...], dict[str, Any]]:
+    values = {f.name: getattr(model, f.name) for f in fields(model) if f.init}
+    return values, (), {}
+
+
+NASA_SCHEMA = ModelSchema(
+    type='nasa_circuit', parameters=_PARAMETERS, build=_build, export=_export,
+    refused={'ocv': 'its open-circuit voltage is qb/Cb(soc) of the model section',
+             'capacity_ah': 'its capacity is model.cmax_c',
+             'capacity_level': 'its capacity is model.cmax_c',
+             'coulombic_efficiency': 'the circuit has no efficiency parameter'})

@@ -6,20 +6,25 @@ exact zero-order-hold solution with its parameters at the step's starting SOC, s
 accurate at the 1 s sample times of a drone log even for time constants of a few seconds.
 Parameters are numbers or tables over `soc_breakpoints` (linear interpolation, clamped at the
 ends; one value is a constant), at the level of the battery the model describes (pack values
-for a pack; `bhm_nodes.core.battery` scales cells to packs). The kernels are in
-`bhm_nodes.models.rc_kernels`; the equations in docs/equations.md (RC-circuit models).
+for a pack; `RC_SCHEMAS` says how a battery file writes them and scales a cell to a pack).
+The kernels are in `bhm_nodes.models.rc_kernels`; the equations in docs/equations.md
+(RC-circuit models).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bhm_nodes.config.schema import (choice, mapping, number, numbers, reject_unknown, require,
+                                     SchemaError)
 from bhm_nodes.models import rc_kernels, tables
 from bhm_nodes.models.base import CompiledModel, SECONDS_PER_HOUR
-from bhm_nodes.models.ocv import OcvCurve
+from bhm_nodes.models.ocv import OcvCurve, PolynomialOcv, TableOcv
+from bhm_nodes.models.schema import LEVELS, ModelSchema, ModelValues, Parameter, SCALINGS, Value
 
 FloatArray = NDArray[np.float64]
 
@@ -60,12 +65,14 @@ def _check_table(label: str, values: tuple[float, ...], n_breakpoints: int) -> F
 
 
 def check_efficiency(value: float) -> None:
+    """Refuse a coulombic efficiency outside [0.5, 1]."""
     if not 0.5 <= value <= 1.0:
         msg = f'coulombic_efficiency must be in [0.5, 1], got {value!r}'
         raise ValueError(msg)
 
 
 def check_positive(**values: float) -> None:
+    """Refuse any value that is not a positive finite number (named by its keyword)."""
     for label, value in values.items():
         if not (math.isfinite(value) and value > 0):
             msg = f'{label} must be a positive finite number, got {value!r}'
@@ -96,8 +103,115 @@ def pack(ocv: OcvCurve, capacity_c: float, coulombic_efficiency: float,
     return np.concatenate([header, bp if bp.size else [0.0], *rows, block()]).astype(float)
 
 
-class _RcModel(CompiledModel):
-    """What the RC models share: the state's first component is the SOC."""
+
+# Names of the model by its number of branches (the battery file's `model.type`).
+TYPE_NAMES = {1: 'thevenin', 2: 'rc2'}
+
+
+@dataclass(frozen=True)
+class RcModel(CompiledModel):
+    """RC-circuit model with `N = len(r_ohm)` branches: state `[soc, v1_v, ..., vN_v]`,
+    `v = OCV(soc) - r0(soc) i - sum_j v_j`.
+
+    `r0_ohm` and each branch's `r_ohm[j]`, `c_f[j]` are tables over `soc_breakpoints`, each of
+    the same length as the breakpoints or of length 1 for a constant (`soc_breakpoints` may
+    then be empty). `from_parameters` builds it from the battery file's names (`r1_ohm`,
+    `c1_f`, ...).
+    """
+
+    ocv: OcvCurve
+    capacity_ah: float
+    r0_ohm: tuple[float, ...]
+    r_ohm: tuple[tuple[float, ...], ...]
+    c_f: tuple[tuple[float, ...], ...]
+    soc_breakpoints: tuple[float, ...] = ()
+    coulombic_efficiency: float = 1.0
+    _params: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'r0_ohm', _as_tuple(self.r0_ohm))
+        object.__setattr__(self, 'r_ohm', tuple(_as_tuple(r) for r in self.r_ohm))
+        object.__setattr__(self, 'c_f', tuple(_as_tuple(c) for c in self.c_f))
+        object.__setattr__(self, 'soc_breakpoints', _as_tuple(self.soc_breakpoints or ()))
+        if all(len(t) == 1 for t in (self.r0_ohm, *self.r_ohm, *self.c_f)):
+            object.__setattr__(self, 'soc_breakpoints', ())     # constants: no SOC tables
+        if not self.r_ohm or len(self.r_ohm) != len(self.c_f):
+            msg = (f'an RC model needs one r_ohm and one c_f per branch (at least one), got '
+                   f'{len(self.r_ohm)} and {len(self.c_f)}')
+            raise ValueError(msg)
+        check_positive(capacity_ah=self.capacity_ah)
+        check_efficiency(self.coulombic_efficiency)
+        n = len(self.r_ohm)
+        labels = ('r0_ohm',) + tuple(f'{x}{j}_{u}' for j in range(1, n + 1)
+                                     for x, u in (('r', 'ohm'), ('c', 'f')))
+        self._set_params(pack(
+            self.ocv, self.capacity_ah * SECONDS_PER_HOUR, self.coulombic_efficiency,
+            self.soc_breakpoints, self.r0_ohm, tuple(zip(self.r_ohm, self.c_f)), labels))
+
+    @classmethod
+    def from_parameters(cls, *, ocv: OcvCurve, capacity_ah: float,
+                        r0_ohm: float | tuple[float, ...],
+                        soc_breakpoints: tuple[float, ...] = (),
+                        coulombic_efficiency: float = 1.0,
+                        **branches: float | tuple[float, ...]) -> RcModel:
+        """Build the model from the battery file's names: `r1_ohm, c1_f, r2_ohm, c2_f, ...`."""
+        n = len(branches) // 2
+        expected = {f'{x}{j}_{u}' for j in range(1, n + 1) for x, u in (('r', 'ohm'), ('c', 'f'))}
+        if len(branches) % 2 or set(branches) != expected:
+            msg = (f'give r_j_ohm and c_j_f for each branch j = 1..N (r1_ohm, c1_f, ...), got '
+                   f'{sorted(branches)}')
+            raise TypeError(msg)
+        return cls(ocv=ocv, capacity_ah=capacity_ah, r0_ohm=_as_tuple(r0_ohm),
+                   r_ohm=tuple(_as_tuple(branches[f'r{j}_ohm']) for j in range(1, n + 1)),
+                   c_f=tuple(_as_tuple(branches[f'c{j}_f']) for j in range(1, n + 1)),
+                   soc_breakpoints=soc_breakpoints, coulombic_efficiency=coulombic_efficiency)
+
+    @classmethod
+    def from_time_constants(cls, *, ocv: OcvCurve, capacity_ah: float,
+                            r0_ohm: float | tuple[float, ...],
+                            r_ohm: tuple[float | tuple[float, ...], ...],
+                            tau_s: tuple[float | tuple[float, ...], ...],
+                            soc_breakpoints: tuple[float, ...] = (),
+                            coulombic_efficiency: float = 1.0) -> RcModel:
+        """Build the model from each branch's resistance and time constant `tau_j = r_j c_j`."""
+        if len(r_ohm) != len(tau_s):
+            msg = f'give one time constant per branch: {len(r_ohm)} r_ohm, {len(tau_s)} tau_s'
+            raise ValueError(msg)
+        capacitances = []
+        for j, (r, t) in enumerate(zip(r_ohm, tau_s), start=1):
+            r_arr = np.asarray(_as_tuple(r), dtype=float)
+            t_arr = np.asarray(_as_tuple(t), dtype=float)
+            if r_arr.size != t_arr.size and 1 not in (r_arr.size, t_arr.size):
+                msg = (f'r{j}_ohm has {r_arr.size} values but tau{j}_s has {t_arr.size}: give '
+                       'one value or one per SOC breakpoint')
+                raise ValueError(msg)
+            capacitances.append(tuple(np.atleast_1d(t_arr / r_arr).tolist()))
+        return cls(ocv=ocv, capacity_ah=capacity_ah, r0_ohm=_as_tuple(r0_ohm),
+                   r_ohm=tuple(_as_tuple(r) for r in r_ohm), c_f=tuple(capacitances),
+                   soc_breakpoints=soc_breakpoints, coulombic_efficiency=coulombic_efficiency)
+
+    @property
+    def n_branches(self) -> int:
+        """Number of RC branches `N`."""
+        return len(self.r_ohm)
+
+    @property
+    def name(self) -> str:
+        """`thevenin` (N = 1), `rc2` (N = 2), else `rcN`."""
+        return TYPE_NAMES.get(self.n_branches, f'rc{self.n_branches}')
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """`('soc', 'v1_v', ..., 'vN_v')`."""
+        return ('soc',) + tuple(f'v{j}_v' for j in range(1, self.n_branches + 1))
+
+    def parameters(self) -> dict[str, tuple[float, ...]]:
+        """The tables by the battery file's names: `r0_ohm, r1_ohm, c1_f, r2_ohm, ...`."""
+        out = {'r0_ohm': self.r0_ohm}
+        for j, (r, c) in enumerate(zip(self.r_ohm, self.c_f), start=1):
+            out[f'r{j}_ohm'] = r
+            out[f'c{j}_f'] = c
+        return out
 
     def initial_state(self, soc: ArrayLike) -> FloatArray:
         """Return the rested state at `soc`: `[soc, 0, ...]`."""
@@ -120,115 +234,83 @@ class _RcModel(CompiledModel):
         """Ohmic resistance `r0` at `soc`."""
         return self._table(0, soc)
 
-    def branch_time_constants_s(self, soc: ArrayLike) -> tuple[FloatArray, ...]:
+    def time_constants_s(self, soc: ArrayLike) -> tuple[FloatArray, ...]:
         """`r_j c_j` of each branch at `soc`, s."""
-        n = int(self.params[1])
+        n = self.n_branches
         return tuple(self._table(j, soc) * self._table(n + j, soc) for j in range(1, n + 1))
 
-@dataclass(frozen=True)
-class TheveninModel(_RcModel):
-    """Thevenin 1RC model: state `[soc, up_v]`, `v = OCV(soc) - r0 i - up`.
 
-    `r0_ohm`, `rp_ohm` and `cp_f` are numbers, or tuples of values at the SOCs
-    `soc_breakpoints` (a 1-tuple is a constant).
-    """
+# --- the battery file ---------------------------------------------------------------------------
 
-    ocv: OcvCurve
-    r0_ohm: float | tuple[float, ...]
-    rp_ohm: float | tuple[float, ...]
-    cp_f: float | tuple[float, ...]
-    capacity_ah: float
-    coulombic_efficiency: float = 1.0
-    name: str = 'thevenin'
-    state_names: tuple[str, ...] = ('soc', 'up_v')
-    soc_breakpoints: tuple[float, ...] | None = None
-    _params: FloatArray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        for label in ('r0_ohm', 'rp_ohm', 'cp_f'):
-            value = getattr(self, label)
-            if isinstance(value, list):  # keep the dataclass hashable
-                object.__setattr__(self, label, tuple(value))
-        if isinstance(self.soc_breakpoints, list):
-            object.__setattr__(self, 'soc_breakpoints', tuple(self.soc_breakpoints))
-        check_positive(capacity_ah=self.capacity_ah)
-        check_efficiency(self.coulombic_efficiency)
-        self._set_params(pack(
-            self.ocv, self.capacity_ah * SECONDS_PER_HOUR, self.coulombic_efficiency,
-            self.soc_breakpoints, _as_tuple(self.r0_ohm),
-            ((_as_tuple(self.rp_ohm), _as_tuple(self.cp_f)),), ('r0_ohm', 'rp_ohm', 'cp_f')))
-
-    @property
-    def tau_s(self) -> float:
-        """Time constant of the RC branch, s (constant parameters only)."""
-        if np.size(self.rp_ohm) > 1 or np.size(self.cp_f) > 1:
-            msg = 'tau_s depends on SOC for tabulated rp_ohm/cp_f; use time_constant_s(soc)'
-            raise ValueError(msg)
-        return float(np.ravel(self.rp_ohm)[0] * np.ravel(self.cp_f)[0])
-
-    def time_constant_s(self, soc: ArrayLike) -> FloatArray:
-        """Time constant `rp*cp` of the RC branch at `soc`, s."""
-        return self.branch_time_constants_s(soc)[0]
+def _ocv(section: Any, series: int) -> OcvCurve:
+    kind = choice(mapping(section, 'ocv'), 'type', 'ocv', ('polynomial', 'table'))
+    reject_unknown(section, ('type', 'level') + (('coefficients',) if kind == 'polynomial'
+                                                 else ('soc', 'voltage_v')), 'ocv')
+    scale = float(series) if choice(section, 'level', 'ocv', LEVELS, default='cell') == 'cell' \
+        else 1.0
+    try:
+        if kind == 'polynomial':
+            return PolynomialOcv(numbers(section, 'coefficients', 'ocv'), scale=scale)
+        return TableOcv(numbers(section, 'soc', 'ocv'), numbers(section, 'voltage_v', 'ocv'),
+                        scale=scale)
+    except SchemaError:
+        raise
+    except ValueError as err:
+        msg = f'ocv: {err}'
+        raise SchemaError(msg) from err
 
 
-@dataclass(frozen=True)
-class Rc2Model(_RcModel):
-    """Dual polarization 2RC model: state `[soc, v1_v, v2_v]`,
-    `v = OCV(soc) - r0(soc) i - v1 - v2`.
+def _ocv_section(curve: OcvCurve, series: int) -> dict[str, Any]:
+    """The `ocv:` section of `curve` (per cell when its scale is the cells in series)."""
+    scale = float(getattr(curve, 'scale', 1.0))
+    level, factor = ('cell', 1.0) if scale == series else ('pack', scale)
+    if isinstance(curve, PolynomialOcv):
+        return {'type': 'polynomial', 'level': level,
+                'coefficients': [c * factor for c in curve.coefficients]}
+    if isinstance(curve, TableOcv):
+        return {'type': 'table', 'level': level, 'soc': list(curve.soc),
+                'voltage_v': [v * factor for v in curve.voltage_v]}
+    msg = f'an OCV curve {type(curve).__name__} cannot be written to a battery file'
+    raise TypeError(msg)
 
-    The parameters are tables over `soc_breakpoints`, each of the same length as the
-    breakpoints or of length 1 for a constant (`soc_breakpoints` may then be empty).
-    """
 
-    ocv: OcvCurve
-    capacity_ah: float
-    soc_breakpoints: tuple[float, ...]
-    r0_ohm: tuple[float, ...]
-    r1_ohm: tuple[float, ...]
-    c1_f: tuple[float, ...]
-    r2_ohm: tuple[float, ...]
-    c2_f: tuple[float, ...]
-    coulombic_efficiency: float = 1.0
-    name: str = field(default='rc2', init=False)
-    state_names: tuple[str, ...] = field(default=('soc', 'v1_v', 'v2_v'), init=False)
-    _params: FloatArray = field(init=False, repr=False, compare=False)
+def _build(read: ModelValues) -> RcModel:
+    battery = read.battery
+    capacity_ah = number(battery, 'capacity_ah', 'battery', positive=True)
+    # The capacity is at the model's level unless `capacity_level` says otherwise.
+    if choice(battery, 'capacity_level', 'battery', LEVELS, default=read.level) == 'cell':
+        capacity_ah *= SCALINGS['charge'](read.series, read.parallel)
+    ocv = _ocv(require(battery, 'ocv', 'battery'), read.series)
+    return RcModel.from_parameters(
+        ocv=ocv, capacity_ah=capacity_ah, soc_breakpoints=read.breakpoints,
+        coulombic_efficiency=number(battery, 'coulombic_efficiency', 'battery', default=1.0),
+        **{key: _as_tuple(value) for key, value in read.values.items()})
 
-    def __post_init__(self) -> None:
-        for label in ('soc_breakpoints', 'r0_ohm', 'r1_ohm', 'c1_f', 'r2_ohm', 'c2_f'):
-            object.__setattr__(self, label, _as_tuple(getattr(self, label)))
-        check_positive(capacity_ah=self.capacity_ah)
-        check_efficiency(self.coulombic_efficiency)
-        self._set_params(pack(
-            self.ocv, self.capacity_ah * SECONDS_PER_HOUR, self.coulombic_efficiency,
-            self.soc_breakpoints, self.r0_ohm,
-            ((self.r1_ohm, self.c1_f), (self.r2_ohm, self.c2_f)),
-            ('r0_ohm', 'r1_ohm', 'c1_f', 'r2_ohm', 'c2_f')))
 
-    @classmethod
-    def from_time_constants(cls, ocv: OcvCurve, capacity_ah: float, *,
-                            soc_breakpoints: tuple[float, ...] = (),
-                            r0_ohm: float | tuple[float, ...],
-                            r1_ohm: float | tuple[float, ...],
-                            tau1_s: float | tuple[float, ...],
-                            r2_ohm: float | tuple[float, ...],
-                            tau2_s: float | tuple[float, ...],
-                            coulombic_efficiency: float = 1.0) -> Rc2Model:
-        """Build the model from time constants `tau_j = r_j * c_j`."""
-        capacitances = []
-        for r_label, r, t_label, t in (('r1_ohm', r1_ohm, 'tau1_s', tau1_s),
-                                       ('r2_ohm', r2_ohm, 'tau2_s', tau2_s)):
-            r_arr = np.asarray(_as_tuple(r), dtype=float)
-            t_arr = np.asarray(_as_tuple(t), dtype=float)
-            if r_arr.size != t_arr.size and 1 not in (r_arr.size, t_arr.size):
-                msg = (f'{r_label} has {r_arr.size} values but {t_label} has {t_arr.size}: give '
-                       'one value or one per SOC breakpoint')
-                raise ValueError(msg)
-            capacitances.append(tuple(np.atleast_1d(t_arr / r_arr).tolist()))
-        return cls(ocv=ocv, capacity_ah=capacity_ah, soc_breakpoints=soc_breakpoints,
-                   r0_ohm=r0_ohm, r1_ohm=r1_ohm, c1_f=capacitances[0], r2_ohm=r2_ohm,
-                   c2_f=capacitances[1], coulombic_efficiency=coulombic_efficiency)
+def _export(model: RcModel, level: str, series: int,
+            parallel: int) -> tuple[dict[str, Value], tuple[float, ...], dict[str, Any]]:
+    def plain(t: tuple[float, ...]) -> Value:
+        return t[0] if len(t) == 1 else t
+    values = {key: plain(t) for key, t in model.parameters().items()}
+    factor = SCALINGS['charge'](series, parallel) if level == 'cell' else 1.0
+    battery = {'capacity_ah': model.capacity_ah / factor, 'capacity_level': level,
+               'coulombic_efficiency': model.coulombic_efficiency,
+               'ocv': _ocv_section(model.ocv, series)}
+    return values, model.soc_breakpoints, battery
 
-    def time_constants_s(self, soc: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Return `(r1*c1, r2*c2)` at `soc`, s."""
-        tau1, tau2 = self.branch_time_constants_s(soc)
-        return tau1, tau2
+
+def _schema(n: int) -> ModelSchema:
+    params = [Parameter('r0_ohm', 'Ohm', 'resistance', table=True)]
+    for j in range(1, n + 1):
+        # The Thevenin model's branch was written `rp_ohm`, `cp_f` in earlier battery files.
+        params.append(Parameter(f'r{j}_ohm', 'Ohm', 'resistance', table=True,
+                                aliases=('rp_ohm',) if n == 1 else ()))
+        params.append(Parameter(f'c{j}_f', 'F', 'capacitance', table=True,
+                                aliases=('cp_f',) if n == 1 else ()))
+    return ModelSchema(
+        type=TYPE_NAMES[n], parameters=tuple(params),
+        build=_build, export=_export,
+        battery_keys=('capacity_ah', 'capacity_level', 'coulombic_efficiency', 'ocv'))
+
+
+RC_SCHEMAS = tuple(_schema(n) for n in sorted(TYPE_NAMES))

@@ -18,42 +18,19 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
-import yaml
-
-from bhm_nodes.core.battery import BatteryFileError, load_battery
+from bhm_nodes.core.battery import BatteryFileError, load_battery, write_battery_file
+from bhm_nodes.identify.battery_file import battery_document
 from bhm_nodes.identify.hppc import (
-    MODELS, OCV_MODELS, TAU_MODES, WINDOWS, IdentifyConfig, battery_document, fit_report,
-    identify_hppc, validate)
+    MODELS, OCV_MODELS, TAU_MODES, WINDOWS, IdentifyConfig, identify_hppc)
 from bhm_nodes.identify.ocv_fit import slow_branch
 from bhm_nodes.identify.readers import FORMATS, read_test_file
+from bhm_nodes.identify.report import fit_report, validate
 from bhm_nodes.identify.segment import HppcError, SegmentConfig
 from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, RecordingError
 from bhm_nodes.tools.cli import run_cli
 
 PROG = 'bhm-identify'
-
-
-class _FlowListDumper(yaml.SafeDumper):
-    """Block mappings, lists of numbers on one line (readable battery files)."""
-
-
-def _represent_list(dumper: yaml.SafeDumper, data: list[Any]) -> yaml.Node:
-    flow = all(isinstance(x, (int, float)) for x in data)
-    return dumper.represent_sequence('tag:yaml.org,2002:seq', data, flow_style=flow)
-
-
-_FlowListDumper.add_representer(list, _represent_list)
-
-
-def write_battery_yaml(document: dict[str, Any], path: Path) -> None:
-    """Write a battery document as YAML (a header comment, block style, flow number lists)."""
-    text = yaml.dump(document, Dumper=_FlowListDumper, sort_keys=False, width=99,
-                     default_flow_style=False, allow_unicode=False)
-    header = '# Battery file written by bhm-identify (see bhm_nodes.identify).\n'
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(header + text, encoding='utf-8')
 
 
 def _positive_int(text: str) -> int:
@@ -161,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
                                 name=args.name or args.output.stem,
                                 source=f'bhm-identify {args.hppc_file}'
                                 + (f' with OCV from {args.ocv_file}' if args.ocv_file else ''))
-    write_battery_yaml(document, args.output)
+    write_battery_file(document, args.output)
     battery = load_battery(args.output)
     sim = validate(ident, battery)
     print(fit_report(ident, sim))

@@ -41,7 +41,9 @@ from typing import Any, TextIO
 
 import yaml
 
+from bhm_nodes.config.schema import reject_unknown, SchemaError
 from bhm_nodes.config.share import share_file
+from bhm_nodes.config.yaml_files import parse_yaml, read_yaml_file, YamlFileError
 
 ON_EXIT = ('fail', 'shutdown', 'restart', 'ignore')
 STOP_TIMEOUT_S = 5.0
@@ -96,6 +98,10 @@ def parse_description(data: Any) -> Description:
     """Validate a parsed description; paths and `${share}` are resolved here."""
     if not isinstance(data, dict) or not isinstance(data.get('nodes'), list) or not data['nodes']:
         raise DescriptionError("the description needs a non-empty list 'nodes'")
+    try:
+        reject_unknown(data, ('environment', 'nodes'), '')
+    except SchemaError as err:
+        raise DescriptionError(str(err)) from None
     env = data.get('environment', {}) or {}
     if not isinstance(env, dict):
         raise DescriptionError("'environment' must be a mapping of names to values")
@@ -104,9 +110,10 @@ def parse_description(data: Any) -> Description:
         where = f'nodes[{k}]'
         if not isinstance(raw, dict):
             raise DescriptionError(f'{where} must be a mapping')
-        unknown = set(raw) - set(NodeSpec.__dataclass_fields__)
-        if unknown:
-            raise DescriptionError(f'{where}: unknown keys {sorted(unknown)}')
+        try:
+            reject_unknown(raw, tuple(NodeSpec.__dataclass_fields__), where)
+        except SchemaError as err:
+            raise DescriptionError(str(err)) from None
         for key in ('name', 'executable'):
             if not isinstance(raw.get(key), str) or not raw[key]:
                 raise DescriptionError(f'{where}: {key!r} is required (a string)')
@@ -134,9 +141,9 @@ def parse_description(data: Any) -> Description:
 def load_description(path: Path, overrides: list[str]) -> Description:
     """Read a description file and apply `--set node.param=value` overrides."""
     try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError) as err:
-        raise DescriptionError(f'cannot read {path}: {err}') from err
+        data = read_yaml_file(path, what='launch description')
+    except YamlFileError as err:
+        raise DescriptionError(str(err)) from None
     desc = parse_description(data)
     for item in overrides:
         target, sep, value = item.partition('=')
@@ -147,7 +154,10 @@ def load_description(path: Path, overrides: list[str]) -> Description:
         if not matches:
             raise DescriptionError(f'--set {item!r}: no node named {node_name!r}')
         for node in matches:
-            node.parameters.append({param: yaml.safe_load(value)})
+            try:
+                node.parameters.append({param: parse_yaml(value, origin=f'--set {item!r}')})
+            except YamlFileError as err:
+                raise DescriptionError(str(err)) from None
     return desc
 
 

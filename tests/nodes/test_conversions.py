@@ -45,11 +45,11 @@ def estimate() -> SocEstimate:
 def test_soc_estimate_message_round_trip() -> None:
     est = estimate()
     msg = conv.soc_estimate_msg(est, frame_id='b1', capacity_ah=6.0, model='thevenin',
-                                estimator='ekf', state_names=('soc', 'up_v'))
+                                estimator='ekf', state_names=('soc', 'v1_v'))
     assert msg.charge_ah == pytest.approx(0.62 * 6.0)
     assert msg.soc_lower == pytest.approx(0.60) and msg.soc_upper == pytest.approx(0.64)
     assert msg.power_w == pytest.approx(420.0)
-    assert list(msg.state_names) == ['soc', 'up_v']
+    assert list(msg.state_names) == ['soc', 'v1_v']
     back = conv.soc_estimate_from_msg(msg)
     assert back.covariance == pytest.approx(est.covariance)
     assert back.current_a == 20.0 and back.status == STATUS_WARN
@@ -57,7 +57,7 @@ def test_soc_estimate_message_round_trip() -> None:
 
 def test_soc_estimate_with_inconsistent_covariance_is_refused() -> None:
     msg = conv.soc_estimate_msg(estimate(), frame_id='b1', capacity_ah=6.0, model='thevenin',
-                                estimator='ekf', state_names=('soc', 'up_v'))
+                                estimator='ekf', state_names=('soc', 'v1_v'))
     msg.covariance = [1.0, 2.0, 3.0]
     with pytest.raises(ValueError, match='2 states and 3 covariance values'):
         conv.soc_estimate_from_msg(msg)

@@ -114,7 +114,7 @@ def test_what_is_sent_equals_the_estimator_and_prognoser_outputs(
 
 def soc_msg(t_s: float, soc: float, voltage_v: float, current_a: float) -> SocEstimate:
     msg = SocEstimate(soc=soc, soc_std=0.01, voltage_v=voltage_v, discharge_current_a=current_a,
-                      state_names=['soc', 'up_v'], state=[soc, 0.0], covariance=[1e-4, 0, 0, 1e-4])
+                      state_names=['soc', 'v1_v'], state=[soc, 0.0], covariance=[1e-4, 0, 0, 1e-4])
     msg.header.stamp = conv.s_to_time(t_s)
     return msg
 

@@ -87,7 +87,7 @@ def test_a_bad_callback_costs_its_sample_only(node: Node) -> None:
 
     loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
                                    'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
-                                   'thevenin', 'ekf', ['soc', 'up_v'])
+                                   'thevenin', 'ekf', ['soc', 'v1_v'])
     got: dict[str, list[Any]] = {'soc': [], 'state': []}
     keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -122,7 +122,7 @@ def test_a_bad_callback_costs_its_sample_only(node: Node) -> None:
     assert last.soc == 0.25 and last.power_w == 250.0 and list(last.state) == [0.25, 0.5]
     assert list(last.covariance) == [1e-4, 0.0, 0.0, 1e-4]
     assert (last.model, last.estimator, list(last.state_names)) == ('thevenin', 'ekf',
-                                                                    ['soc', 'up_v'])
+                                                                    ['soc', 'v1_v'])
     assert (last.status, last.status_message) == (1, 'sample at 25.0 V')
     state = got['state'][1]
     assert (state.header.frame_id, state.serial_number, state.voltage) == ('pack', 'sn5', 25.0)
@@ -190,7 +190,7 @@ def test_entities_come_and_go_while_samples_flow(node: Node) -> None:
 
     loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
                                    'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
-                                   'thevenin', 'ekf', ['soc', 'up_v'])
+                                   'thevenin', 'ekf', ['soc', 'v1_v'])
     pub = node.create_publisher(BatteryState, '/t1/battery/state', SENSOR_QOS)
     loop.start()
     stop = threading.Event()
@@ -265,7 +265,7 @@ def test_the_fast_path_takes_ordinary_samples_and_carries_the_warnings(node: Nod
 
     loop = _sample_loop.SampleLoop(node.handle.pointer, callback, 'battery/state', 'bhm/soc',
                                    'bhm/battery_state', qos(SENSOR_QOS), qos(OUTPUT_QOS), 'b7',
-                                   'thevenin', 'ekf', ['soc', 'up_v'])
+                                   'thevenin', 'ekf', ['soc', 'v1_v'])
     with pytest.raises(TypeError, match='FastTracker'):
         loop.set_fast(object(), 5.0, *conv.fast_path_conversions())
     with pytest.raises(ValueError, match='capacity'):
@@ -320,7 +320,7 @@ def test_the_fast_path_takes_ordinary_samples_and_carries_the_warnings(node: Nod
         assert loop.last_fast_time() == pytest.approx(time.monotonic(), abs=5.0)
         soc = got['soc'][-1]
         assert soc.status == 0 and soc.soc == pytest.approx(0.8, abs=0.01)
-        assert list(soc.state_names) == ['soc', 'up_v'] and len(soc.covariance) == 4
+        assert list(soc.state_names) == ['soc', 'v1_v'] and len(soc.covariance) == 4
         assert soc.charge_ah == pytest.approx(soc.soc * battery.capacity_ah)
         loop.set_soc_level(1, 0.9, math.inf)   # the SOC leaves this band: the callback's
         send(v0)

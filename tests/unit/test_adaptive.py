@@ -29,7 +29,7 @@ def drifting_flight(battery: Battery) -> tuple[np.ndarray, np.ndarray, np.ndarra
     x = model.initial_state(0.95)
     soc, volts = np.empty(n), np.empty(n)
     for k, i in enumerate(current):
-        drifted = dataclasses.replace(model, r0_ohm=model.r0_ohm * (1.0 + 0.6 * k / n))
+        drifted = dataclasses.replace(model, r0_ohm=(model.r0_ohm[0] * (1.0 + 0.6 * k / n),))
         x = drifted.step(x, i, dt)
         soc[k] = x[0]
         volts[k] = float(drifted.voltage(x, i)) + rng.normal(0.0, 0.02)
@@ -43,11 +43,12 @@ def test_augmented_model_matches_its_base_at_scale_one(battery: Battery) -> None
     xb[:, 1] = [0.2, 0.5]
     xa = aug.initial_state(np.array([0.3, 0.8]))
     xa[:, 1] = [0.2, 0.5]
-    assert aug.state_names == ('soc', 'up_v', 'r0_scale')
+    assert aug.state_names == ('soc', 'v1_v', 'r0_scale')
     assert aug.voltage(xa, 20.0) == pytest.approx(base.voltage(xb, 20.0))
     assert aug.step(xa, 20.0, 1.0)[:, :2] == pytest.approx(base.step(xb, 20.0, 1.0))
     xa[:, 2] = 1.5
-    assert aug.voltage(xa, 20.0) == pytest.approx(base.voltage(xb, 20.0) - 0.5 * 20.0 * base.r0_ohm)
+    assert aug.voltage(xa, 20.0) == pytest.approx(base.voltage(xb, 20.0)
+                                                  - 0.5 * 20.0 * base.r0_ohm[0])
 
 
 def test_augmented_jacobians_against_finite_differences(battery: Battery) -> None:
@@ -105,7 +106,7 @@ def test_joint_estimators_by_name_through_the_tracker(battery: Battery, drifting
     tracker = SocTracker(battery, TrackerConfig(estimator=name, initial_soc=0.9))
     for k, (i, v) in enumerate(zip(current, volts)):
         est = tracker.update(Sample(0.1 * k, v, i))
-    assert tracker.model.state_names == ('soc', 'up_v', 'r0_scale')
+    assert tracker.model.state_names == ('soc', 'v1_v', 'r0_scale')
     assert est.state.shape == (3,) and est.covariance.shape == (3, 3)
     assert abs(est.soc - soc[-1]) < 0.005
     assert est.state[-1] == pytest.approx(1.6, abs=0.1)

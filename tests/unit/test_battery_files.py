@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from bhm_nodes.core.battery import BatteryFileError, battery_from_dict, load_battery
-from bhm_nodes.models import NasaCircuitModel, Rc2Model, TheveninModel, simulate
+from bhm_nodes.models import NasaCircuitModel, RcModel, simulate
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 PAPER000_OCV = [3.353, 2.478, -9.902, 19.01, -14.44, 2.351, 1.319]
@@ -30,7 +30,7 @@ THEVENIN_CELL = {
     **RC2_CELL,
     'name': 'thevenin_cell',
     'model': {'type': 'thevenin', 'level': 'cell', 'soc': [0.0, 0.5, 1.0],
-              'r0_ohm': [0.03, 0.02, 0.025], 'rp_ohm': 0.015, 'cp_f': [1500.0, 2500.0, 2000.0]},
+              'r0_ohm': [0.03, 0.02, 0.025], 'r1_ohm': 0.015, 'c1_f': [1500.0, 2500.0, 2000.0]},
     'filter': {'initial_std': [0.05, 0.01], 'process_noise_density': [1e-8, 1e-5],
                'voltage_noise_std_v': 0.01},
 }
@@ -57,16 +57,17 @@ def write(tmp_path: Path, data: dict, name: str = 'battery.yaml') -> Path:
 def test_paper000_preset_is_unchanged() -> None:
     b = load_battery(CONFIG / 'battery_paper000_6s.yaml')
     m = b.model
-    assert isinstance(m, TheveninModel)
-    assert (m.r0_ohm, m.rp_ohm, m.cp_f, m.capacity_ah) == (0.0703, 0.0481, 750.6747, 6.0)
-    assert m.soc_breakpoints is None
+    assert isinstance(m, RcModel) and m.name == 'thevenin'
+    assert (m.r0_ohm, m.r_ohm, m.c_f, m.capacity_ah) == ((0.0703,), ((0.0481,),),
+                                                         ((750.6747,),), 6.0)
+    assert m.soc_breakpoints == ()
     assert float(m.ocv.voltage(1.0)) == pytest.approx(6 * 4.169, abs=1e-3)
 
 
 def test_paper001_preset_is_table1_scaled_to_7s8p() -> None:
     b = load_battery(CONFIG / 'battery_paper001_uav.yaml')
     m = b.model
-    assert isinstance(m, Rc2Model)
+    assert isinstance(m, RcModel) and m.name == 'rc2'
     assert (b.series, b.parallel) == (7, 8)
     assert m.capacity_ah == pytest.approx(4.18 * 8)
     assert m.r0_ohm == pytest.approx((0.044 * 7 / 8,))
@@ -158,10 +159,10 @@ def test_cell_to_pack_scaling_of_the_nasa_circuit() -> None:
 def test_thevenin_tables_and_scalars_mix() -> None:
     b = battery_from_dict(THEVENIN_CELL)
     m = b.model
-    assert isinstance(m, TheveninModel)
+    assert isinstance(m, RcModel) and m.name == 'thevenin'
     assert m.soc_breakpoints == (0.0, 0.5, 1.0)
     np.testing.assert_allclose(m.resistance_ohm([0.0, 0.25, 1.0]), [0.03, 0.025, 0.025])
-    np.testing.assert_allclose(m.time_constant_s(0.5), 0.015 * 2500.0)
+    np.testing.assert_allclose(m.time_constants_s(0.5), [0.015 * 2500.0])
 
 
 def _set(data: dict, path: str, value: object) -> dict:
@@ -198,12 +199,12 @@ def _set(data: dict, path: str, value: object) -> dict:
      "filter tuning has 2 values per state, model 'rc2' has 3 states"),
     (RC2_CELL, 'pack.series', 2.5, 'pack.series and pack.parallel must be whole numbers'),
     (RC2_CELL, 'limits', KeyError, 'missing key battery.limits'),
-    (THEVENIN_CELL, 'model.rp_ohm', [0.01, 0.02],
-     'model.rp_ohm has 2 values but model.soc has 3 breakpoints'),
-    (THEVENIN_CELL, 'model.cp_f', KeyError, 'missing key model.cp_f'),
+    (THEVENIN_CELL, 'model.r1_ohm', [0.01, 0.02],
+     'model.r1_ohm has 2 values but model.soc has 3 breakpoints'),
+    (THEVENIN_CELL, 'model.c1_f', KeyError, 'missing key model.c1_f'),
     (NASA_PACK, 'model.rcp2', KeyError, 'missing key model.rcp2'),
     (NASA_PACK, 'model.rs_ohm', -0.1, 'model.rs_ohm must be a positive number'),
-    (NASA_PACK, 'model.ccp2', 'x', 'model.ccp2 must be a number'),
+    (NASA_PACK, 'model.ccp2', 'x', 'model.ccp2 must be a finite number'),
     (NASA_PACK, 'model.ccb0_f', -40.0, r'model: Cb = .* must be > 0 for SOC in \[0, 1\]'),
     (NASA_PACK, 'model.cmax_c', 3.0e4, 'model: cmax_c must not exceed qmax_c'),
     (NASA_PACK, 'ocv', RC2_CELL['ocv'], 'battery.ocv is not used by model.type nasa_circuit'),

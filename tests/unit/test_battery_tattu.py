@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.models import TheveninModel
+from bhm_nodes.models import RcModel
 from bhm_nodes.core.tracker import SocEstimate, SocTracker, TrackerConfig, Sample
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -35,13 +35,13 @@ def _flight_file(name: str) -> Path | None:
 def test_file_loads_with_physical_numbers() -> None:
     b = load_battery(BATTERY)
     m = b.model
-    assert isinstance(m, TheveninModel)
+    assert isinstance(m, RcModel) and m.name == 'thevenin'
     assert (b.series, b.parallel) == (6, 1)
     assert m.capacity_ah == 22.0
     # A 22 Ah 6S LiPo: a few tens of mOhm, a time constant of seconds to minutes.
-    assert 0.005 < m.r0_ohm < 0.06
-    assert 0.002 < m.rp_ohm < 0.06
-    assert 1.0 < m.tau_s < 600.0
+    assert 0.005 < m.r0_ohm[0] < 0.06
+    assert 0.002 < m.r_ohm[0][0] < 0.06
+    assert 1.0 < m.time_constants_s(0.5)[0] < 600.0
     assert (b.v_eod_v, b.v_max_v) == (18.0, 25.2)     # 3.0 and 4.2 V per cell
     assert float(m.ocv.voltage(0.0)) / 6 == pytest.approx(3.353, abs=1e-3)
     assert float(m.ocv.voltage(1.0)) / 6 == pytest.approx(4.169, abs=1e-3)

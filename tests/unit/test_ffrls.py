@@ -1,6 +1,6 @@
 """FFRLS identification of the Thevenin 1RC parameters (`bhm_nodes.core.ffrls`).
 
-The truth is `TheveninModel` with its exact ZOH step, sampled as the estimators use it: the
+The truth is the Thevenin `RcModel` with its exact ZOH step, sampled as the estimators use it: the
 current `i_k` is held over `(t_{k-1}, t_k]` and `v_k` is read at `t_k` with `i_k`. The pack is a
 6S drone pack: R0 = 20 mOhm, Rp = 15 mOhm, Cp = 1600 F (tau = 24 s), currents 20-60 A.
 """
@@ -16,7 +16,7 @@ import pytest
 from bhm_nodes.core.ffrls import (
     arx_coefficients, Ffrls, FfrlsConfig, FfrlsResult, FfrlsStatus,
     rc_parameters)
-from bhm_nodes.models import TheveninModel
+from bhm_nodes.models import RcModel
 from bhm_nodes.models.ocv import PolynomialOcv
 
 FloatArray = NDArray[np.float64]
@@ -49,7 +49,8 @@ def simulate(rng: np.random.Generator, current_a: FloatArray, dt_s: float | Floa
     """
     n = current_a.size
     dts = np.broadcast_to(np.asarray(dt_s, dtype=float), (n,))
-    model = TheveninModel(OCV, r0_ohm, rp_ohm, cp_f, capacity_ah=20.0)
+    model = RcModel.from_parameters(ocv=OCV, r0_ohm=r0_ohm, r1_ohm=rp_ohm, c1_f=cp_f,
+                                    capacity_ah=20.0)
     x = model.initial_state(1.0)
     voltage = np.empty(n)
     ocv = np.empty(n)

@@ -216,7 +216,7 @@ _DELETE = object()
     (('legs', 2, 'current_a'), 10.0, r"legs\[2\] needs exactly one of \['power_w', 'current_a'"),
     (('legs', 2, 'power_w'), -5.0, r'legs\[2\]\.power_w must be a number >= 0'),
     (('legs', 2, 'duration_s'), 'long', r'legs\[2\]\.duration_s must be a finite number'),
-    (('legs', 2, 'power_W'), 3.0, r"legs\[2\]: unknown key\(s\) \['power_W'\]"),
+    (('legs', 2, 'power_W'), 3.0, r"unknown key 'legs\[2\]\.power_W' \(did you mean 'legs\[2\]\.power_w'\?\)"),
     (('legs', 2, 'distance_km'), 1.0, r'legs\[2\]\.distance_km applies to energy_model legs'),
     (('legs', 1, 'energy_model', 'speed_kmh'), 0.0,
      r'legs\[1\]\.energy_model\.speed_kmh must be a positive number'),
@@ -239,11 +239,11 @@ _DELETE = object()
     (('vehicle', 'efficiency'), 2.0, r'vehicle: efficiency must be in \(0, 1\]'),
     (('legs', 1, 'energy_model', 'efficiency'), 0.0,
      r'legs\[1\]\.energy_model \(vehicle\): efficiency must be'),
-    (('vehicle', 'wings'), 2, r"vehicle: unknown key\(s\) \['wings'\]"),
+    (('vehicle', 'wings'), 2, r"unknown key 'vehicle\.wings' \(allowed: mass_kg, lift_to_drag"),
     (('uncertainty',), 1.5, r'uncertainty must be in \[0, 1\)'),
     (('after_last_leg',), 'hover', 'after_last_leg must be one of'),
     (('legs',), [], 'legs must be a non-empty list'),
-    (('plan_b',), 1, r"plan: unknown key\(s\) \['plan_b'\]"),
+    (('plan_b',), 1, r"unknown key 'plan_b' \(allowed: name, source"),
 ])
 def test_plan_errors_name_the_file_the_leg_and_the_key(tmp_path: Path, path: tuple[Any, ...],
                                                        value: Any, match: str) -> None:

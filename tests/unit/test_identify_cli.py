@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bhm_nodes.core.battery import load_battery
+from bhm_nodes.config.yaml_files import parse_yaml
+from bhm_nodes.core.battery import load_battery, model_keys
 from bhm_nodes.tools.identify import main
 from tests.unit.test_identify_inputs import CAPACITY_AH, small_hppc, write_spec_csv
 from tests.unit.test_identify_roundtrip import OCV as RC2_OCV, rc2_truth, record
@@ -36,6 +37,14 @@ def test_rc2_pack_file_with_plot(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert png.stat().st_size > 10000
     battery = load_battery(out_file)
     assert (battery.series, battery.parallel) == (6, 2)
+    # The file's cell values are the pack model's, written back at the cell level.
+    written = parse_yaml(out_file.read_text(encoding='utf-8'))
+    again = model_keys(battery.model, level='cell', series=6, parallel=2)
+    assert set(again['model']) == set(written['model'])
+    for key, value in written['model'].items():
+        assert again['model'][key] == (value if isinstance(value, str)
+                                       else pytest.approx(value, rel=1e-12))
+    assert again['capacity_ah'] == pytest.approx(written['capacity_ah'], rel=1e-12)
     assert battery.model.name == 'rc2'
     assert battery.v_max_v == pytest.approx(6 * 4.2)
     assert battery.v_eod_v == pytest.approx(6 * 3.0, abs=6 * 0.01)
@@ -67,7 +76,7 @@ def test_thevenin_with_ocv_file_and_polynomial(hppc_csv: Path, tmp_path: Path,
     battery = load_battery(out_file)
     assert battery.model.name == 'thevenin'
     text = out_file.read_text(encoding='utf-8')
-    assert 'type: polynomial' in text and 'soc: [' in text and 'rp_ohm: [' in text
+    assert 'type: polynomial' in text and 'soc: [' in text and 'r1_ohm: [' in text
 
 
 @pytest.mark.parametrize(('make', 'expected'), [

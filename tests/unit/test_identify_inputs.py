@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bhm_nodes.models import TheveninModel
+from bhm_nodes.models import RcModel
 from bhm_nodes.models.ocv import TableOcv
 from bhm_nodes.identify import segment as seg
 from bhm_nodes.identify.hppc import IdentifyConfig, identify_hppc
@@ -24,8 +24,8 @@ CAPACITY_AH = 2.0
 OCV = TableOcv((-0.05, 0.0, 0.5, 1.0, 1.05), (3.0, 3.4, 3.75, 4.15, 4.3))
 
 
-def cell() -> TheveninModel:
-    return TheveninModel(ocv=OCV, r0_ohm=0.04, rp_ohm=0.02, cp_f=1000.0,
+def cell() -> RcModel:
+    return RcModel.from_parameters(ocv=OCV, r0_ohm=0.04, r1_ohm=0.02, c1_f=1000.0,
                          capacity_ah=CAPACITY_AH)
 
 

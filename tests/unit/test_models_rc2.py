@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bhm_nodes.models import Rc2Model, simulate
+from bhm_nodes.models import RcModel, simulate
 from bhm_nodes.models.ocv import PolynomialOcv, TableOcv
 from tests.unit.model_references import central_jacobian, drone_legs, integrate_legs
 
@@ -21,20 +21,20 @@ CAPACITY_AH = 4.18
 
 
 @pytest.fixture
-def table_model() -> Rc2Model:
-    return Rc2Model(ocv=PolynomialOcv(PAPER000_OCV), capacity_ah=CAPACITY_AH,
+def table_model() -> RcModel:
+    return RcModel.from_parameters(ocv=PolynomialOcv(PAPER000_OCV), capacity_ah=CAPACITY_AH,
                     soc_breakpoints=SOC_BP, **TABLES)
 
 
 @pytest.fixture
-def paper001_cell() -> Rc2Model:
+def paper001_cell() -> RcModel:
     """Paper 001 Table 2 (R1 assumed = R2, as the preset), constants."""
-    return Rc2Model.from_time_constants(PolynomialOcv(PAPER000_OCV), 4.18, r0_ohm=0.044,
-                                        r1_ohm=0.0253, tau1_s=668.0, r2_ohm=0.0253,
-                                        tau2_s=270.0, coulombic_efficiency=0.99)
+    return RcModel.from_time_constants(ocv=PolynomialOcv(PAPER000_OCV), capacity_ah=4.18,
+                                       r0_ohm=0.044, r_ohm=(0.0253, 0.0253),
+                                       tau_s=(668.0, 270.0), coulombic_efficiency=0.99)
 
 
-def test_interface_names(table_model: Rc2Model) -> None:
+def test_interface_names(table_model: RcModel) -> None:
     assert table_model.name == 'rc2'
     assert table_model.state_names == ('soc', 'v1_v', 'v2_v')
     assert table_model.n_states == 3
@@ -42,7 +42,7 @@ def test_interface_names(table_model: Rc2Model) -> None:
                                   [[0.5, 0, 0], [1.0, 0, 0]])
 
 
-def test_constant_current_matches_the_analytic_solution(paper001_cell: Rc2Model) -> None:
+def test_constant_current_matches_the_analytic_solution(paper001_cell: RcModel) -> None:
     m = paper001_cell
     tau1, tau2 = m.time_constants_s(0.5)
     assert (float(tau1), float(tau2)) == pytest.approx((668.0, 270.0))
@@ -61,7 +61,7 @@ def test_constant_current_matches_the_analytic_solution(paper001_cell: Rc2Model)
 
 
 @pytest.mark.parametrize('dt_s', [1.0, 0.1])
-def test_drone_discharge_within_1_mv_of_a_fine_reference(table_model: Rc2Model,
+def test_drone_discharge_within_1_mv_of_a_fine_reference(table_model: RcModel,
                                                          dt_s: float) -> None:
     m = table_model
     rng = np.random.default_rng(1001)
@@ -89,7 +89,7 @@ def test_drone_discharge_within_1_mv_of_a_fine_reference(table_model: Rc2Model,
 
 
 @pytest.mark.parametrize('current_a', [15.0, -3.0, 0.0])
-def test_jacobians_match_central_differences(table_model: Rc2Model, current_a: float) -> None:
+def test_jacobians_match_central_differences(table_model: RcModel, current_a: float) -> None:
     m = table_model
     rng = np.random.default_rng(17)
     x = np.stack([rng.uniform(0.02, 0.98, 30), rng.uniform(-0.1, 0.4, 30),
@@ -107,7 +107,7 @@ def test_jacobians_match_central_differences(table_model: Rc2Model, current_a: f
         np.testing.assert_allclose(jac_h[:, 0], m.ocv.slope(s), rtol=1e-12)
 
 
-def test_state_jacobian_with_per_sample_time_steps(table_model: Rc2Model) -> None:
+def test_state_jacobian_with_per_sample_time_steps(table_model: RcModel) -> None:
     m = table_model
     x = np.array([[0.5, 0.1, 0.05], [0.2, 0.3, 0.1]])
     dt = np.array([0.5, 2.0])
@@ -116,7 +116,7 @@ def test_state_jacobian_with_per_sample_time_steps(table_model: Rc2Model) -> Non
         np.testing.assert_array_equal(jac[k], m.state_jacobian(x[k], 10.0, dt[k]))
 
 
-def test_batch_shapes_and_broadcasting(table_model: Rc2Model) -> None:
+def test_batch_shapes_and_broadcasting(table_model: RcModel) -> None:
     m = table_model
     rng = np.random.default_rng(5)
     x = np.concatenate([rng.uniform(0.1, 0.9, (3, 7, 1)), rng.uniform(0, 0.2, (3, 7, 2))],
@@ -135,7 +135,7 @@ def test_batch_shapes_and_broadcasting(table_model: Rc2Model) -> None:
     assert res.voltage_v.shape == (10, 4, 2)
 
 
-def test_power_input_draws_the_requested_power(paper001_cell: Rc2Model) -> None:
+def test_power_input_draws_the_requested_power(paper001_cell: RcModel) -> None:
     m = paper001_cell
     rng = np.random.default_rng(23)
     power = rng.uniform(10.0, 45.0, 1500)   # one cell of a 7S8P pack at 0.6-2.7 kW
@@ -147,8 +147,8 @@ def test_power_input_draws_the_requested_power(paper001_cell: Rc2Model) -> None:
     assert np.all(np.isnan(res2.current_a))
 
 
-def test_table_ocv_and_clamp(table_model: Rc2Model) -> None:
-    m = Rc2Model(ocv=TableOcv((0.0, 0.5, 1.0), (3.0, 3.7, 4.2)), capacity_ah=2.0,
+def test_table_ocv_and_clamp(table_model: RcModel) -> None:
+    m = RcModel.from_parameters(ocv=TableOcv((0.0, 0.5, 1.0), (3.0, 3.7, 4.2)), capacity_ah=2.0,
                  soc_breakpoints=(), r0_ohm=(0.05,), r1_ohm=(0.01,), c1_f=(1000.0,),
                  r2_ohm=(0.02,), c2_f=(5000.0,))
     assert float(m.voltage(m.initial_state(0.25), 0.0)) == pytest.approx(3.35)
@@ -171,10 +171,11 @@ def test_invalid_parameters_are_rejected(change: dict, message: str) -> None:
             'soc_breakpoints': SOC_BP, **TABLES}
     args.update(change)
     with pytest.raises(ValueError, match=message):
-        Rc2Model(**args)
+        RcModel.from_parameters(**args)
 
 
 def test_a_single_breakpoint_cannot_hold_a_table() -> None:
     with pytest.raises(ValueError, match='needs 1 value'):
-        Rc2Model(ocv=PolynomialOcv(PAPER000_OCV), capacity_ah=1.0, soc_breakpoints=(0.5,),
-                 r0_ohm=(0.1, 0.2), r1_ohm=(0.1,), c1_f=(1.0,), r2_ohm=(0.1,), c2_f=(1.0,))
+        RcModel.from_parameters(ocv=PolynomialOcv(PAPER000_OCV), capacity_ah=1.0,
+                                soc_breakpoints=(0.5,), r0_ohm=(0.1, 0.2), r1_ohm=(0.1,),
+                                c1_f=(1.0,), r2_ohm=(0.1,), c2_f=(1.0,))

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bhm_nodes.models import TheveninModel, current_for_power, simulate
+from bhm_nodes.models import current_for_power, RcModel, simulate
 from bhm_nodes.models.ocv import PolynomialOcv
 from tests.unit.model_references import central_jacobian, drone_legs, integrate_legs
 
@@ -17,18 +17,19 @@ CAPACITY_AH = 3.0
 
 
 @pytest.fixture
-def constant_model() -> TheveninModel:
-    return TheveninModel(PolynomialOcv(PAPER000_OCV, scale=6.0), 0.0703, 0.0481, 750.6747, 6.0,
-                         coulombic_efficiency=0.98)
+def constant_model() -> RcModel:
+    return RcModel.from_parameters(ocv=PolynomialOcv(PAPER000_OCV, scale=6.0), r0_ohm=0.0703,
+                                   r1_ohm=0.0481, c1_f=750.6747, capacity_ah=6.0,
+                                   coulombic_efficiency=0.98)
 
 
 @pytest.fixture
-def table_model() -> TheveninModel:
-    return TheveninModel(ocv=PolynomialOcv(PAPER000_OCV), r0_ohm=R0_TABLE, rp_ohm=RP_TABLE,
-                         cp_f=CP_TABLE, capacity_ah=CAPACITY_AH, soc_breakpoints=SOC_BP)
+def table_model() -> RcModel:
+    return RcModel.from_parameters(ocv=PolynomialOcv(PAPER000_OCV), r0_ohm=R0_TABLE, r1_ohm=RP_TABLE,
+                         c1_f=CP_TABLE, capacity_ah=CAPACITY_AH, soc_breakpoints=SOC_BP)
 
 
-def test_constant_current_matches_the_analytic_solution(constant_model: TheveninModel) -> None:
+def test_constant_current_matches_the_analytic_solution(constant_model: RcModel) -> None:
     m = constant_model
     i, dt, n = 25.0, 1.0, 600
     up0 = 0.3
@@ -51,18 +52,20 @@ def test_constant_current_matches_the_analytic_solution(constant_model: Thevenin
     assert res2.states[-1, 1] == pytest.approx(expected, abs=1e-12)
 
 
-def test_constant_parameters_keep_the_previous_behaviour(constant_model: TheveninModel) -> None:
+def test_constant_parameters_keep_the_previous_behaviour(constant_model: RcModel) -> None:
     m = constant_model
-    assert m.tau_s == pytest.approx(0.0481 * 750.6747)
+    (tau,) = m.time_constants_s(0.5)
+    assert (m.name, m.state_names, tau) == ('thevenin', ('soc', 'v1_v'),
+                                            pytest.approx(0.0481 * 750.6747))
     jac = m.state_jacobian(np.array([0.5, 0.1]), 10.0, 2.0)
-    np.testing.assert_allclose(jac, [[1.0, 0.0], [0.0, np.exp(-2.0 / m.tau_s)]], atol=1e-15)
+    np.testing.assert_allclose(jac, [[1.0, 0.0], [0.0, np.exp(-2.0 / tau)]], atol=1e-15)
     e, r = m.source_and_resistance(np.array([0.5, 0.1]))
     assert r == pytest.approx(0.0703)
     assert e == pytest.approx(float(m.ocv.voltage(0.5)) - 0.1)
 
 
 @pytest.mark.parametrize('dt_s', [1.0, 0.1])
-def test_drone_discharge_within_1_mv_of_a_fine_reference(table_model: TheveninModel,
+def test_drone_discharge_within_1_mv_of_a_fine_reference(table_model: RcModel,
                                                          dt_s: float) -> None:
     m = table_model
     rng = np.random.default_rng(20240601)
@@ -85,25 +88,24 @@ def test_drone_discharge_within_1_mv_of_a_fine_reference(table_model: TheveninMo
     assert err < 1e-3, f'max voltage error {err * 1e3:.4f} mV at dt {dt_s} s'
 
 
-def test_soc_tables_interpolate_and_clamp(table_model: TheveninModel) -> None:
+def test_soc_tables_interpolate_and_clamp(table_model: RcModel) -> None:
     m = table_model
     soc = np.array([-0.2, 0.0, 0.1, 0.2, 0.65, 1.0, 1.3])
     r0 = m.resistance_ohm(soc)
     np.testing.assert_allclose(r0, [0.030, 0.030, 0.026, 0.022, 0.0205, 0.024, 0.024])
-    tau = m.time_constant_s(soc)
+    (tau,) = m.time_constants_s(soc)
     np.testing.assert_allclose(tau[[0, 1, -1]], [0.025 * 1200, 0.025 * 1200, 0.016 * 2000])
     # Voltage uses r0 at the state's SOC.
     x = m.initial_state(0.1)
     assert float(m.voltage(x, 10.0)) == pytest.approx(float(m.ocv.voltage(0.1)) - 0.26)
-    with pytest.raises(ValueError, match='tau_s depends on SOC'):
-        _ = m.tau_s
 
 
 def test_tables_of_equal_values_reproduce_the_constant_model() -> None:
     ocv = PolynomialOcv(PAPER000_OCV)
-    const = TheveninModel(ocv, 0.02, 0.015, 2000.0, 3.0)
-    table = TheveninModel(ocv, (0.02,) * 3, (0.015,) * 3, (2000.0,) * 3, 3.0,
-                          soc_breakpoints=(0.0, 0.5, 1.0))
+    const = RcModel.from_parameters(ocv=ocv, r0_ohm=0.02, r1_ohm=0.015, c1_f=2000.0,
+                                    capacity_ah=3.0)
+    table = RcModel(ocv=ocv, capacity_ah=3.0, r0_ohm=(0.02,) * 3, r_ohm=((0.015,) * 3,),
+                    c_f=((2000.0,) * 3,), soc_breakpoints=(0.0, 0.5, 1.0))
     x = np.array([[0.7, 0.05], [0.2, 0.01]])
     np.testing.assert_allclose(table.step(x, 8.0, 1.0), const.step(x, 8.0, 1.0), rtol=1e-15)
     np.testing.assert_allclose(table.state_jacobian(x, 8.0, 1.0),
@@ -111,7 +113,7 @@ def test_tables_of_equal_values_reproduce_the_constant_model() -> None:
 
 
 @pytest.mark.parametrize('current_a', [12.0, -4.0])
-def test_jacobians_match_central_differences(table_model: TheveninModel,
+def test_jacobians_match_central_differences(table_model: RcModel,
                                              current_a: float) -> None:
     m = table_model
     rng = np.random.default_rng(7)
@@ -125,7 +127,7 @@ def test_jacobians_match_central_differences(table_model: TheveninModel,
     assert np.all(np.abs(m.state_jacobian(x, current_a, dt)[:, 1, 0]) > 0)
 
 
-def test_batch_shapes_and_broadcasting(table_model: TheveninModel) -> None:
+def test_batch_shapes_and_broadcasting(table_model: RcModel) -> None:
     m = table_model
     rng = np.random.default_rng(3)
     x = np.stack([rng.uniform(0.1, 0.9, (4, 5)), rng.uniform(0, 0.1, (4, 5))], axis=-1)
@@ -143,7 +145,7 @@ def test_batch_shapes_and_broadcasting(table_model: TheveninModel) -> None:
         m.step(np.zeros(3), 1.0, 1.0)
 
 
-def test_power_input_draws_the_requested_power(table_model: TheveninModel) -> None:
+def test_power_input_draws_the_requested_power(table_model: RcModel) -> None:
     m = table_model
     rng = np.random.default_rng(11)
     power = rng.uniform(10.0, 40.0, 900)
@@ -162,17 +164,17 @@ def test_power_input_draws_the_requested_power(table_model: TheveninModel) -> No
 
 @pytest.mark.parametrize(('kwargs', 'message'), [
     ({'r0_ohm': -0.01}, 'r0_ohm must be positive'),
-    ({'rp_ohm': (0.01, 0.02)},
-     r'rp_ohm needs 1 value \(a constant: fewer than 2 SOC breakpoints\), got 2'),
+    ({'r1_ohm': (0.01, 0.02)},
+     r'r1_ohm needs 1 value \(a constant: fewer than 2 SOC breakpoints\), got 2'),
     ({'capacity_ah': 0.0}, 'capacity_ah must be a positive'),
     ({'coulombic_efficiency': 1.2}, 'coulombic_efficiency must be in'),
     ({'soc_breakpoints': (0.0, 0.5, 0.4), 'r0_ohm': (0.1, 0.1, 0.1)}, 'increase strictly'),
-    ({'soc_breakpoints': (0.0, 1.0), 'cp_f': (1.0, 2.0, 3.0)},
-     r'cp_f needs 1 value or 2 \(one per SOC breakpoint\), got 3'),
+    ({'soc_breakpoints': (0.0, 1.0), 'c1_f': (1.0, 2.0, 3.0)},
+     r'c1_f needs 1 value or 2 \(one per SOC breakpoint\), got 3'),
 ])
 def test_invalid_parameters_are_rejected(kwargs: dict, message: str) -> None:
-    args = {'ocv': PolynomialOcv(PAPER000_OCV), 'r0_ohm': 0.02, 'rp_ohm': 0.01, 'cp_f': 1000.0,
+    args = {'ocv': PolynomialOcv(PAPER000_OCV), 'r0_ohm': 0.02, 'r1_ohm': 0.01, 'c1_f': 1000.0,
             'capacity_ah': 3.0}
     args.update(kwargs)
     with pytest.raises(ValueError, match=message):
-        TheveninModel(**args)
+        RcModel.from_parameters(**args)

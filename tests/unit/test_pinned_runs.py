@@ -19,7 +19,7 @@ import pytest
 
 from bhm_nodes.core.battery import FilterTuning, load_battery
 from bhm_nodes.core.estimators import UnscentedKalmanFilter, guarded_cholesky, make_estimator
-from bhm_nodes.models import BatteryModel, NasaCircuitModel, Rc2Model, TheveninModel
+from bhm_nodes.models import BatteryModel, NasaCircuitModel, RcModel
 from bhm_nodes.models.ocv import PolynomialOcv, TableOcv
 from bhm_nodes.config.share import packaged_battery_file, share_file
 
@@ -77,16 +77,16 @@ def _scenario(model: BatteryModel, tuning: FilterTuning, *, seed: int, n: int,
                     i_out)
 
 
-def _thevenin_tables() -> TheveninModel:
-    return TheveninModel(ocv=PolynomialOcv(PAPER000_OCV, scale=4.0),
+def _thevenin_tables() -> RcModel:
+    return RcModel.from_parameters(ocv=PolynomialOcv(PAPER000_OCV, scale=4.0),
                          r0_ohm=(0.060, 0.048, 0.044, 0.043, 0.045, 0.050),
-                         rp_ohm=(0.040, 0.030, 0.025, 0.024, 0.026, 0.030),
-                         cp_f=(900.0, 1200.0, 1500.0, 1600.0, 1400.0, 1000.0),
+                         r1_ohm=(0.040, 0.030, 0.025, 0.024, 0.026, 0.030),
+                         c1_f=(900.0, 1200.0, 1500.0, 1600.0, 1400.0, 1000.0),
                          capacity_ah=2.0, coulombic_efficiency=0.98, soc_breakpoints=SOC_BP)
 
 
-def _rc2_tables() -> Rc2Model:
-    return Rc2Model(ocv=TABLE_OCV, capacity_ah=2.0, soc_breakpoints=SOC_BP,
+def _rc2_tables() -> RcModel:
+    return RcModel.from_parameters(ocv=TABLE_OCV, capacity_ah=2.0, soc_breakpoints=SOC_BP,
                     r0_ohm=(0.060, 0.048, 0.044, 0.043, 0.045, 0.050),
                     r1_ohm=(0.040, 0.030, 0.025, 0.024, 0.026, 0.030),
                     c1_f=(15000.0, 20000.0, 26000.0, 27000.0, 25000.0, 22000.0),

@@ -30,7 +30,7 @@ def test_initial_soc_from_the_first_voltage(battery: Battery, soc: float, curren
     model = battery.model
     settled = polarized_states(model, np.array([soc]), current)[0]
     if current:
-        assert float(settled[1]) == pytest.approx(model.rp_ohm * current, rel=1e-6)
+        assert float(settled[1]) == pytest.approx(model.r_ohm[0][0] * current, rel=1e-6)
     x = state_from_voltage(model, float(model.voltage(settled, current)), current)
     assert float(model.soc(x)) == pytest.approx(soc, abs=1e-3)
     # The tracker takes the battery as rested at its first sample (take-off).
