@@ -2,8 +2,10 @@
 
 Parameters are declared from a table of `Param` with a `ParameterDescriptor` (description,
 range, read-only), so rclpy itself rejects a wrong type or an out-of-range value from a params
-file or the command line. Any configuration error ends the node at start-up with one clear
-fatal line and exit code 1 (`run_node`).
+file or the command line. A parameter given to the node that it does not declare (a misspelt
+`-p estimatr:=ukf`, which rclpy would ignore) is refused with the nearest declared name. Any
+configuration error ends the node at start-up with one clear fatal line and exit code 1
+(`run_node`).
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
+from bhm_nodes.config.schema import nearest
 from bhm_nodes.core.alerts import RUL_STATISTICS, BatteryWarnings, Thresholds, WarningConfig
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.flight_plan import FlightPlanError
@@ -58,7 +61,8 @@ class Param:
 
 
 def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
-    """Declare `params` on `node` and return their values; raise ConfigError on a bad one."""
+    """Declare `params`, all of the node's parameters, on `node` and return their values; raise
+    ConfigError on a bad one, or on a parameter given to the node that is not among them."""
     values: dict[str, Any] = {}
     for p in params:
         descriptor = ParameterDescriptor(description=p.description, read_only=p.read_only)
@@ -81,6 +85,7 @@ def declare(node: Node, params: Sequence[Param]) -> dict[str, Any]:
         except (InvalidParameterValueException, ParameterException) as err:
             msg = f'parameter {p.name!r} ({p.description}): {err}'
             raise ConfigError(msg) from err
+    check_undeclared(node)
     return values
 
 
@@ -103,6 +108,30 @@ WARNING_PARAMS = (
     Param('rul_statistic', 'lower', f'RUL compared with the thresholds, one of '
           f'{", ".join(RUL_STATISTICS)} (lower = the lower bound: cautious)'),
 )
+
+
+# Parameters rclpy itself declares, or declares on use (QoS overrides of a publisher).
+_ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+_ROS_PREFIXES = ('qos_overrides.',)
+
+
+def check_undeclared(node: Node) -> None:
+    """Refuse the parameters given to `node` (params files for its name or `/**`, `-p`) that it
+    has not declared, naming the nearest declared one; ConfigError."""
+    # rclpy has no public listing of the values it was given: they are kept in
+    # `_parameter_overrides` (params files and -p, already filtered to this node's name).
+    given = getattr(node, '_parameter_overrides', {})
+    declared = list(node.list_parameters([], 0).names)   # depth 0: every name
+    for name in given:
+        if (name in declared or name in _ROS_PARAMETERS
+                or any(name.startswith(prefix) for prefix in _ROS_PREFIXES)):
+            continue
+        own = sorted(d for d in declared if d not in _ROS_PARAMETERS)
+        guess = nearest(name, own)
+        hint = (f' (did you mean {guess!r}?)' if guess is not None
+                else f' (declared: {", ".join(own)})')
+        msg = f'unknown parameter {name!r}{hint}'
+        raise ConfigError(msg)
 
 
 def warnings_from_params(p: dict[str, Any]) -> BatteryWarnings:

@@ -127,6 +127,7 @@ def test_replay_of_a_corrupt_bag(ros_env: dict[str, str], tmp_path: Path, damage
     ('prognoser', 'nice:=20', 'out of range'),
     ('sensor_replay', 'rate:=20', 'must be of type float'),
     ('sensor_replay', 'file:=/no/such.bag', 'does not exist'),
+    ('estimator', 'estimatr:=ukf', "unknown parameter 'estimatr' (did you mean 'estimator'?)"),
 ])
 def test_a_bad_parameter_stops_the_node_with_one_clear_line(
         ros_env: dict[str, str], executable: str, param: str, message: str) -> None:
@@ -155,6 +156,18 @@ def test_a_battery_file_with_a_missing_key(ros_env: dict[str, str], tmp_path: Pa
     assert result.returncode == 1
     (line,) = fatal_lines(result)
     assert 'missing key model.r0_ohm' in line and str(bad) in line
+
+
+def test_a_hostile_battery_file_stops_the_node_with_one_line(ros_env: dict[str, str],
+                                                             tmp_path: Path) -> None:
+    """100 000 nested lists once gave a RecursionError traceback: now one bounded line."""
+    bad = tmp_path / 'deep.yaml'
+    bad.write_text('name: ' + '[' * 100_000 + ']' * 100_000 + '\n', encoding='utf-8')
+    result = run_node('estimator', ros_env, f'battery_file:={bad}')
+    assert result.returncode == 1
+    (line,) = fatal_lines(result)
+    assert f"battery file '{bad}' is refused: nested deeper than 64 levels" in line
+    assert 'Traceback' not in result.stderr
 
 
 def test_nodes_are_console_scripts_beside_the_interpreter() -> None:
