@@ -12,7 +12,7 @@ Two discretizations map `theta` to the circuit, both for a nominal sample time `
   over each interval they are biased: `R0` by `+Rp*tanh(T/(2*tau))` (first order in `T/tau`),
   `tau` by a factor `(T/(2*tau))*coth(T/(2*tau))`; `R0 + Rp` is exact.
 * `'zoh'` (default): the exact discretization for a current held over `(t_{k-1}, t_k]`, the
-  convention of `TheveninModel.step` and of the estimators (propagate with `i_k`, then correct
+  convention of the Thevenin `RcModel.step` and of the estimators (propagate with `i_k`, then correct
   with `v_k`): `a1 = exp(-T/tau)`, `a2 = R0 + Rp*(1 - a1)`, `a3 = -a1*R0`, hence
   `R0 = -a3/a1`, `R0 + Rp = (a2 + a3)/(1 - a1)`, `tau = -T/ln(a1)`. It is unbiased on data
   following that convention, which is why it is the default.
