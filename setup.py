@@ -75,7 +75,11 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
+        # Params files, battery presets and launch descriptions; the Foxglove (.json) and
+        # PlotJuggler (.xml) layouts.
+        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml') + glob('config/*.json')
+                                           + glob('config/*.xml'))),
+        (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
         (f'share/{PACKAGE}/config/missions', sorted(glob('config/missions/*.yaml'))),
         (f'share/{PACKAGE}/bags/sample_flight', sorted(glob('bags/sample_flight/*'))),
     ],
@@ -93,10 +97,12 @@ setup(
             f'recorder = {PACKAGE}.ros.recorder:main',
             f'aircraft_summary = {PACKAGE}.ros.aircraft_summary:main',
             f'mavlink_bridge = {PACKAGE}.ros.mavlink_bridge:main',
+            f'ground_relay = {PACKAGE}.ros.ground_relay:main',
+            f'foxglove_server = {PACKAGE}.ros.foxglove_server:main',
             f'bhm-launch = {PACKAGE}.tools.launch:main',
             f'bhm-record = {PACKAGE}.ros.recorder:main',
             f'bhm-demo = {PACKAGE}.tools.demo:main',
-            'bhm-identify = bhm_nodes.tools.identify:main',
+            f'bhm-identify = {PACKAGE}.tools.identify:main',
             f'bhm-evaluate = {PACKAGE}.tools.evaluate:main',
             f'bhm-simulate = {PACKAGE}.tools.simulate:main',
             f'bhm-monitor = {PACKAGE}.tools.monitor:main',

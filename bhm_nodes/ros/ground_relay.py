@@ -4,7 +4,7 @@ Subscribes the outputs named in `topics` (relative names, so one relay per batte
 and republishes them, unchanged, under `bhm/ground/...` (`bhm/soc` -> `bhm/ground/soc`): one
 message per `period_s` of stamp time per topic (per topic and method for `bhm/eod`), and at once
 every message whose warning level changed (`SocEstimate.status`, `EodPrediction.warning`,
-`BatteryState.power_supply_health`). A ground station that subscribes only `bhm/ground/...`
+`BatteryState.power_supply_health`); `methods` keeps only the predictions of those methods. A ground station that subscribes only `bhm/ground/...`
 (Foxglove through `foxglove_server`, `ros2 topic echo`) then pulls a few hundred bytes a second
 over the link instead of every sample. Same message types: nothing to rebuild.
 """
@@ -29,7 +29,7 @@ class Stream(NamedTuple):
 
     msg_type: Any
     level: Callable[[Any], int]
-    key: Callable[[Any], str]
+    method: Callable[[Any], str]     # the prediction method ('' for an estimate)
 
 
 STREAMS = {
@@ -46,6 +46,8 @@ PARAMS = (
           '(0.0 = every message); a change of warning level is relayed at once', 0.0, 3600.0),
     Param('topics', ['bhm/soc', 'bhm/eod', 'bhm/battery_state'],
           f'outputs to relay, of {", ".join(STREAMS)}; each goes out as {GROUND_PREFIX}/...'),
+    Param('methods', [''], "prediction methods relayed (e.g. [unscented], the one that drives "
+          "the warnings, for a plot tool that cannot filter by method); [''] = every method"),
 )
 
 
@@ -65,6 +67,7 @@ class GroundRelay(Node):
             msg = f"parameter 'topics' must name some of {list(STREAMS)}, got {p['topics']}"
             raise ConfigError(msg)
         self.decimator = Decimator(p['period_s'])
+        self.methods = {m for m in p['methods'] if m}
         self.relayed = 0
         for topic in dict.fromkeys(p['topics']):
             stream = STREAMS[topic]
@@ -79,7 +82,10 @@ class GroundRelay(Node):
 
     def on_message(self, topic: str, stream: Stream, pub: Any, msg: Any) -> None:
         """Republish `msg` if its stream is due or its warning level changed."""
-        if self.decimator.offer((topic, stream.key(msg)), conv.time_to_s(msg.header.stamp),
+        method = stream.method(msg)
+        if method and self.methods and method not in self.methods:
+            return
+        if self.decimator.offer((topic, method), conv.time_to_s(msg.header.stamp),
                                 stream.level(msg)):
             pub.publish(msg)
             self.relayed += 1
