@@ -11,24 +11,36 @@
   <maintainer email="bhm-nodes@users.noreply.github.com">bhm_nodes developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS packages (Jazzy). -->
   <depend>rclpy</depend>
+  <depend>rcl_interfaces</depend>
   <depend>sensor_msgs</depend>
   <depend>std_msgs</depend>
   <depend>builtin_interfaces</depend>
   <depend>diagnostic_msgs</depend>
+  <depend>rosgraph_msgs</depend>
   <depend>bhm_msgs</depend>
   <!-- The C extension bhm_nodes.ros._sample_loop compiles against these. -->
   <depend>rcl</depend>
   <depend>rmw</depend>
   <depend>rcutils</depend>
   <depend>rosidl_runtime_c</depend>
+  <!-- Python packages: keys of rosdep's own python.yaml. -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- Python packages without a key there (numba has none for Ubuntu noble): pip keys of this
+       package's own rosdep source, rosdep/bhm_nodes.yaml (README, "Building in a ROS workspace"). -->
+  <exec_depend>python3-numba-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-pymavlink-pip</exec_depend>
+  <exec_depend>python3-pyulog-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
