@@ -4,9 +4,10 @@ Subscribes the outputs named in `topics` (relative names, so one relay per batte
 and republishes them, unchanged, under `bhm/ground/...` (`bhm/soc` -> `bhm/ground/soc`): one
 message per `period_s` of stamp time per topic (per topic and method for `bhm/eod`), and at once
 every message whose warning level changed (`SocEstimate.status`, `EodPrediction.warning`,
-`BatteryState.power_supply_health`); `methods` keeps only the predictions of those methods. A ground station that subscribes only `bhm/ground/...`
-(Foxglove through `foxglove_server`, `ros2 topic echo`) then pulls a few hundred bytes a second
-over the link instead of every sample. Same message types: nothing to rebuild.
+`BatteryState.power_supply_health`); `methods` keeps only the predictions of those methods. A
+ground station that subscribes only `bhm/ground/...` (Foxglove through `foxglove_server`,
+`ros2 topic echo`) then pulls under a kilobyte a second over the link instead of every
+sample. Same message types: nothing to rebuild.
 """
 from __future__ import annotations
 

@@ -1,8 +1,9 @@
 """`colcon build` of this checkout gives the install layout `ros2 run bhm_nodes <node>` relies on.
 
 The checkout's files (tracked or new, not ignored; their working-tree contents) are exported to a
-temporary workspace and built there with the venv's colcon (colcon-core + colcon-ros,
-requirements/base.in), the venv being the ROS underlay as /opt/ros/jazzy is on a ROS install.
+temporary workspace as src/bhm_nodes and built there by the README's `colcon build` line, read
+from the README, with the venv's colcon (colcon-core + colcon-ros, requirements/base.in), the venv
+being the ROS underlay as /opt/ros/jazzy is on a ROS install.
 Nothing is written to the repository's build/, install/ or log/, nor to the venv. The build runs
 once per module: about 30 s of CPU, most of it CMake compiling bhm_msgs' type supports (42 s of
 wall time measured on the 2-core machine at load 3, two to four minutes at load 6 and more).
@@ -10,6 +11,8 @@ wall time measured on the 2-core machine at load 3, two to four minutes at load 
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -20,7 +23,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 VENV = Path(sys.prefix)
-NODES = ('sensor_replay', 'estimator', 'prognoser', 'recorder', 'aircraft_summary')
+NODES = ('sensor_replay', 'estimator', 'prognoser', 'recorder', 'aircraft_summary',
+         'mavlink_bridge', 'ground_relay', 'foxglove_server')
 MESSAGES = ('SocEstimate', 'EodPrediction')
 
 # The build takes most of this module's time; the first test's timeout includes it.
@@ -60,6 +64,14 @@ def underlay_env(tmp: Path) -> dict[str, str]:
     return env
 
 
+def readme_colcon_line() -> list[str]:
+    """The README's one `colcon build ...` line, as words."""
+    lines = [line for line in (REPO / 'README.md').read_text(encoding='utf-8').splitlines()
+             if re.match(r'^colcon build ', line)]
+    assert len(lines) == 1, f'the README should have one colcon build line, has {lines}'
+    return shlex.split(lines[0])
+
+
 def build_failure(log_base: Path, result: subprocess.CompletedProcess[str]) -> str:
     """The colcon output and the tail of every package's build log, for a failed build."""
     parts = [f'colcon exited {result.returncode}', result.stdout[-3000:], result.stderr[-3000:]]
@@ -83,16 +95,16 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Workspace:
                     'run make setup')
     env = underlay_env(tmp)
     install = tmp / 'install'
-    # colcon stops crawling at the root package: name the interface package's folder too.
-    # The sequential executor is colcon-core's own (colcon-parallel-executor is not required).
-    cmd = [str(colcon), '--log-base', str(tmp / 'log'), 'build',
-           '--base-paths', str(src), str(src / 'msg_schemas'),
-           '--build-base', str(tmp / 'build'), '--install-base', str(install),
-           '--executor', 'sequential', '--event-handlers', 'console_direct-',
+    # The README's line, run in the workspace as a user runs it (build/, install/, log/ there),
+    # with what this machine needs appended: the venv's interpreter for CMake (a ROS install's
+    # CMake finds the system Python), no CMake tests, the console quieter.
+    words = readme_colcon_line()
+    cmd = [str(colcon), *words[1:], '--event-handlers', 'console_direct-',
            '--cmake-args', '-DBUILD_TESTING=OFF', f'-DPython3_EXECUTABLE={sys.executable}']
     result = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=840)
     if result.returncode != 0:
         pytest.fail(build_failure(tmp / 'log', result))
+    assert (tmp / 'build').is_dir() and (tmp / 'log').is_dir()   # the defaults: in the workspace
     # What a user's shell has after `source install/setup.sh` over the underlay.
     sourced = subprocess.run(['sh', '-c', '. "$1" && env -0', 'sh', str(install / 'setup.sh')],
                              env=env, check=True, capture_output=True, text=True).stdout
@@ -123,10 +135,14 @@ def test_the_install_space_has_the_ament_python_layout(workspace: Workspace) -> 
     assert (msgs / index / 'packages' / 'bhm_msgs').is_file()
     interfaces = (msgs / index / 'rosidl_interfaces' / 'bhm_msgs').read_text().split()
     assert {f'msg/{name}.msg' for name in MESSAGES} <= set(interfaces), interfaces
-    # Every config file and the sample bag of the checkout, byte for byte.
-    shipped = [p for pattern in ('config/*.yaml', 'config/missions/*.yaml', 'bags/sample_flight/*')
+    # Every config file, layout, launch file and the sample bag of the checkout, byte for byte.
+    shipped = [p for pattern in ('config/*.yaml', 'config/*.json', 'config/*.xml',
+                                 'config/missions/*.yaml', 'launch/*.launch.py',
+                                 'bags/sample_flight/*')
                for p in sorted(workspace.src.glob(pattern))]
-    assert len(shipped) >= 8
+    assert len(shipped) >= 11
+    assert {'foxglove_layout.json', 'plotjuggler_layout.xml', 'bhm.launch.py'} <= {
+        p.name for p in shipped}
     for source in shipped:
         installed = share / source.relative_to(workspace.src)
         assert installed.is_file(), f'{installed} not installed'

@@ -12,7 +12,8 @@ CORE_MODULES = [
     'bhm_nodes.evaluation.metrics', 'bhm_nodes.models', 'bhm_nodes.models.ocv',
     'bhm_nodes.core.prognostics', 'bhm_nodes.core.tracker', 'bhm_nodes.recordings.recording',
     'bhm_nodes.evaluation.bag_summary', 'bhm_nodes.sim.flight', 'bhm_nodes.sim.truth',
-    'bhm_nodes.ground_station.view', 'bhm_nodes.sim.mission', 'bhm_nodes.sim.output',
+    'bhm_nodes.ground_station.view', 'bhm_nodes.ground_station.decimation',
+    'bhm_nodes.sim.mission', 'bhm_nodes.sim.output',
     'bhm_nodes.sim.pybamm_cell',
 ]
 
