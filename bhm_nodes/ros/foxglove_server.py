@@ -81,6 +81,10 @@ class FoxgloveServer(Node):
                 continue
             if self.wanted and topic not in self.wanted:
                 continue
+            # A topic seen only through its subscribers waits for a publisher: its QoS is
+            # what the subscription must match.
+            if not self.get_publishers_info_by_topic(topic):
+                continue
             ros_type = types[0]
             try:
                 cls = _message_class(ros_type)

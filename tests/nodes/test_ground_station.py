@@ -74,7 +74,7 @@ def test_foxglove_clients_get_the_ros_bytes_and_the_relay_decimates(
                                                 'methods': ['unscented', 'soc_slope_ema']})
     procs.start('foxglove_server', 'foxglove_server', {
         'host': '127.0.0.1', 'port': 0, 'discovery_period_s': 0.2, 'use_sim_time': True,
-        'topics': ['bhm/soc', 'bhm/ground/soc', 'bhm/ground/eod']})
+        'topics': ['bhm/soc', 'bhm/ground/soc', 'bhm/ground/eod', 'bhm/unpublished']})
     node = probe.node
     soc_pub = node.create_publisher(SocEstimate, '/b1/bhm/soc', OUTPUT_QOS)
     eod_pub = node.create_publisher(EodPrediction, '/b1/bhm/eod', OUTPUT_QOS)
@@ -90,7 +90,8 @@ def test_foxglove_clients_get_the_ros_bytes_and_the_relay_decimates(
         depth=100, reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.VOLATILE), raw=True)
     for topic, kind in (('/b1/bhm/ground/soc', SocEstimate), ('/b1/bhm/ground/eod', EodPrediction),
-                        ('/b1/bhm/ground/battery_state', BatteryState)):
+                        ('/b1/bhm/ground/battery_state', BatteryState),
+                        ('/b1/bhm/unpublished', SocEstimate)):
         probe.subscribe(topic, kind, latched=True)
 
     port = server_port(procs, 'foxglove_server')
@@ -137,6 +138,8 @@ def test_foxglove_clients_get_the_ros_bytes_and_the_relay_decimates(
         ticking.set()
         client.close()
 
+    # A topic that only has subscribers waits for a publisher (whose QoS it must match).
+    assert '/b1/bhm/unpublished' not in client.channels
     # The WebSocket carries the serialized ROS messages byte for byte, in order (what came
     # across processes ends padded to 4 bytes, CDR's final alignment; the subscriber in the
     # publishing process gets them unpadded)...
