@@ -89,9 +89,12 @@ def _is_bag(path: Path) -> bool:
     return path.is_dir() or path.suffix in ('.mcap', '.db3')
 
 
-def read_recording(path: str | Path, *, topic: str = DEFAULT_TOPIC,
-                   current_sign: str = 'discharge-positive', instance: int = 0) -> Recording:
+def read_recording(path: str | Path, *, topic: str | None = DEFAULT_TOPIC,
+                   truth_topic: str | None = None, current_sign: str = 'discharge-positive',
+                   instance: int = 0) -> Recording:
     """Read a CSV, a bag or a flight log into a `Recording` (see the module docstring).
+
+    `topic` and `truth_topic` apply to bags (see `read_bag`).
 
     `current_sign` applies to CSV files only; bags carry `BatteryState`, whose current is
     negative when discharging by definition, and flight logs log it positive. `instance` picks
@@ -115,7 +118,7 @@ def read_recording(path: str | Path, *, topic: str = DEFAULT_TOPIC,
                'battery (instance 0); the instance selects a battery in a flight log')
         raise RecordingError(msg)
     if _is_bag(file):
-        return read_bag(file, topic=topic)
+        return read_bag(file, topic=topic, truth_topic=truth_topic)
     return read_csv(file, current_sign=current_sign)
 
 
@@ -170,11 +173,48 @@ def _battery_messages(reader: AnyReader, topic: str) -> Iterator[tuple[int, Any]
         yield log_ns, reader.deserialize(raw, conn.msgtype)
 
 
-def read_bag(path: Path, *, topic: str = DEFAULT_TOPIC) -> Recording:
-    """Read `BatteryState` messages on `topic` (and the truth topic, if any) from a bag."""
+def truth_topic_for(topic: str) -> str:
+    """The truth topic beside a BatteryState topic: `<ns>/truth/battery_state` for
+    `<ns>/battery/state` (as a namespaced sensor_replay publishes and records them), else
+    TRUTH_TOPIC."""
+    suffix = 'battery/state'
+    if topic == DEFAULT_TOPIC or not topic.endswith('/' + suffix):
+        return TRUTH_TOPIC
+    return topic[:-len(suffix)] + 'truth/battery_state'
+
+
+def find_battery_topic(topics: dict[str, str], path: Path) -> str:
+    """The bag's battery topic: DEFAULT_TOPIC, else the one `<ns>/battery/state` (a run recorded
+    in a namespace); RecordingError if there is none or more than one."""
+    if topics.get(DEFAULT_TOPIC) == BATTERY_STATE:
+        return DEFAULT_TOPIC
+    found = sorted(t for t, m in topics.items()
+                   if m == BATTERY_STATE and t.endswith('/battery/state'))
+    if len(found) == 1:
+        return found[0]
+    have = ', '.join(f'{t} ({m})' for t, m in topics.items()) or 'no topics'
+    if found:
+        msg = f'{path}: several battery topics ({", ".join(found)}); name one (topic)'
+    else:
+        msg = f'{path}: no {BATTERY_STATE} on {DEFAULT_TOPIC} or <namespace>/battery/state; ' \
+              f'the bag has {have}'
+    raise RecordingError(msg)
+
+
+def read_bag(path: Path, *, topic: str | None = DEFAULT_TOPIC,
+             truth_topic: str | None = None) -> Recording:
+    """Read `BatteryState` messages on `topic` (and on `truth_topic`, if the bag has it) from a
+    bag.
+
+    `topic` None finds the battery topic (`find_battery_topic`). `truth_topic` None is the one
+    beside `topic` (`truth_topic_for`), and may be missing; a truth topic named explicitly
+    must be there. The truth is the truth topic's `percentage`, matched by stamp.
+    """
     try:
         with AnyReader([path], default_typestore=typestore()) as reader:
             topics = {c.topic: c.msgtype for c in reader.connections}
+            if topic is None:
+                topic = find_battery_topic(topics, path)
             if topic not in topics:
                 msg = (f'{path}: no topic {topic!r}; the bag has '
                        f'{", ".join(f"{t} ({m})" for t, m in topics.items()) or "no topics"}')
@@ -189,8 +229,15 @@ def read_bag(path: Path, *, topic: str = DEFAULT_TOPIC) -> Recording:
                     t = log_ns * 1e-9
                 rows.append((t, m.voltage, -m.current, m.temperature))
             truth: dict[float, float] = {}
-            if TRUTH_TOPIC in topics and topics[TRUTH_TOPIC] == BATTERY_STATE:
-                for _, m in _battery_messages(reader, TRUTH_TOPIC):
+            truth_name = truth_topic_for(topic) if truth_topic is None else truth_topic
+            if truth_topic is not None and topics.get(truth_topic) != BATTERY_STATE:
+                carries = (f'carries {topics[truth_topic]}' if truth_topic in topics
+                           else 'is not in the bag')
+                msg = (f'{path}: truth topic {truth_topic!r} {carries}; expected '
+                       f'{BATTERY_STATE} (the true SOC in percentage)')
+                raise RecordingError(msg)
+            if topics.get(truth_name) == BATTERY_STATE:
+                for _, m in _battery_messages(reader, truth_name):
                     truth[stamp_to_s(m.header.stamp)] = float(m.percentage)
     except RecordingError:
         raise

@@ -17,7 +17,7 @@ from bhm_nodes.core.aircraft import AircraftSummary, BatteryPrediction
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, Param, Throttle,
-                                  declare, run_node)
+                                  declare, node_arguments, run_node)
 
 PARAMS = (
     Param('batteries', ['/b1'], 'namespaces of the batteries, e.g. [/b1, /b2]'),
@@ -117,7 +117,8 @@ class AircraftSummaryNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `aircraft_summary`."""
-    return run_node('aircraft_summary', AircraftSummaryNode, args)
+    return run_node('aircraft_summary', AircraftSummaryNode,
+                    node_arguments('aircraft_summary', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':

@@ -20,12 +20,14 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.utilities import remove_ros_args
 
 from bhm_nodes.core.alerts import RUL_STATISTICS, BatteryWarnings, Thresholds, WarningConfig
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.flight_plan import FlightPlanError
 from bhm_nodes.recordings.recording import RecordingError
 from bhm_nodes.config.share import packaged_battery_file
+from bhm_nodes.tools.cli import node_parser, summary_of
 
 # Sensor input: best effort is compatible with best-effort (MAVROS) and reliable publishers.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -252,6 +254,19 @@ def _spin(node: Node) -> None:
     executor.add_node(node)
     while rclpy.ok():
         executor.spin_once(timeout_sec=0.5)
+
+
+def node_arguments(name: str, doc: str | None, params: Sequence[Param],
+                   args: list[str] | None = None) -> list[str]:
+    """A node's command line: `--help` (its parameters, from `params`) and `--version` are
+    answered, and exit 0, before ROS starts; anything else but ROS's own arguments (after
+    `--ros-args`) ends with a usage error (exit 2). Returns the full command line for
+    `rclpy.init`."""
+    full = list(sys.argv if args is None else args)
+    called = os.path.basename(full[0]) if full else ''
+    prog = called if called and not called.endswith('.py') and called != '-c' else name
+    node_parser(prog, summary_of(doc), params).parse_args(remove_ros_args(full)[1:])
+    return full
 
 
 def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None) -> int:

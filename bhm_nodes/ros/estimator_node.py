@@ -44,13 +44,13 @@ from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMP
                                   SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param,
                                   SinceLastReport, Throttle, battery_from_param, check_executor,
                                   check_sample_path, declare, load_sample_loop, qos_numbers,
-                                  run_node)
+                                  node_arguments, run_node)
 
 # The diagnostics key counting each kind of skipped sample: skipped_non_finite, ...
 SKIP_KEYS = {kind: 'skipped_' + kind.replace(' ', '_').replace('-', '_') for kind in SKIP_KINDS}
 
 PARAMS = (
-    Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
+    Param('battery_file', '', "battery YAML file; '' = the packaged battery_paper000_6s.yaml"),
     Param('estimator', 'ekf', f'estimation method, one of {", ".join(ESTIMATOR_NAMES)}'),
     Param('initial_soc', -1.0, 'SOC at the first sample (fraction); -1 = from the first voltage',
           -1.0, 1.0),
@@ -321,7 +321,8 @@ class EstimatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `estimator`."""
-    return run_node('estimator', EstimatorNode, args)
+    return run_node('estimator', EstimatorNode,
+                    node_arguments('estimator', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':

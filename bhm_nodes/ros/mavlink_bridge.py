@@ -40,7 +40,7 @@ from bhm_nodes.mavlink import battery as mav
 from bhm_nodes.mavlink.link import Link, LinkError
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (INTERNAL_QOS, ConfigError, Param, SinceLastReport, Throttle,
-                                  declare, run_node)
+                                  declare, node_arguments, run_node)
 
 STATISTICS = ('lower', 'median', 'mean', 'upper')
 MSG_BATTERY_STATUS = 147
@@ -395,7 +395,8 @@ class MavlinkBridgeNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `mavlink_bridge`."""
-    return run_node('mavlink_bridge', MavlinkBridgeNode, args)
+    return run_node('mavlink_bridge', MavlinkBridgeNode,
+                    node_arguments('mavlink_bridge', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':

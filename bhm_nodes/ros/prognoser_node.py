@@ -35,11 +35,11 @@ from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, NICE_PARAM, OUTPUT_QOS,
                                   SAMPLE_PATH_PARAM, WARNING_PARAMS, Param, SinceLastReport,
                                   Throttle, battery_from_param, check_sample_path, declare,
-                                  load_sample_loop, qos_numbers, raise_niceness, run_node,
-                                  warnings_from_params)
+                                  load_sample_loop, node_arguments, qos_numbers, raise_niceness,
+                                  run_node, warnings_from_params)
 
 PARAMS = (
-    Param('battery_file', '', "battery YAML file; '' = the packaged paper-000 6S preset"),
+    Param('battery_file', '', "battery YAML file; '' = the packaged battery_paper000_6s.yaml"),
     Param('methods', ['unscented', 'voltage_sim_mean_power', 'soc_slope_ema'],
           f'prediction methods, some of {", ".join(METHOD_NAMES)}; the first drives warnings'),
     Param('period_s', 10.0, 'time between predictions, s of message stamps', 0.05, 3600.0),
@@ -188,7 +188,8 @@ class PrognoserNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `prognoser`."""
-    return run_node('prognoser', PrognoserNode, args)
+    return run_node('prognoser', PrognoserNode,
+                    node_arguments('prognoser', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':

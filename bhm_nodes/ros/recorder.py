@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from bhm_nodes.recordings.recording import RecordingError, typestore
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, ConfigError, Param, check_executor, declare,
-                                  make_executor)
+                                  make_executor, node_arguments)
 
 PARAMS = (
     Param('output', '', 'bag directory to create (must not exist yet)'),
@@ -134,7 +133,7 @@ def main(args: list[str] | None = None) -> int:
     SIGINT and SIGTERM stop the recording; messages already on their way are still taken and
     written (until the topics are quiet for 0.3 s, at most 3 s) before the bag is closed.
     """
-    rclpy.init(args=args if args is not None else sys.argv,
+    rclpy.init(args=node_arguments('recorder', __doc__, PARAMS, args),
                signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

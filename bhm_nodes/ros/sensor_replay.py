@@ -28,7 +28,7 @@ from bhm_nodes.recordings.recording import (BATTERY_STATE, CURRENT_SIGNS, DEFAUL
                           RecordingError, read_csv, typestore)
 from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
 from bhm_nodes.ros import conversions as conv
-from bhm_nodes.ros.common import ConfigError, Param, declare
+from bhm_nodes.ros.common import ConfigError, Param, declare, node_arguments
 
 PARAMS = (
     Param('file', '', 'recording to replay: bag directory, .mcap, .db3, .csv, PX4 ULog (.ulg) '
@@ -244,9 +244,7 @@ class SensorReplay(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `sensor_replay`: exits 0 at the end of the file, 1 on a bad file."""
-    import sys
-
-    rclpy.init(args=args if args is not None else sys.argv)
+    rclpy.init(args=node_arguments('sensor_replay', __doc__, PARAMS, args))
     logger = rclpy.logging.get_logger('sensor_replay')
     node = None
     executor = SingleThreadedExecutor()

@@ -1,18 +1,15 @@
 """`bhm-evaluate`: run the estimator and prognoser core over a recording, offline.
 
-    bhm-evaluate FLIGHT_FILE --battery battery.yaml --output DIR [--estimator {cc,ekf,ukf}]
-                 [--initial-soc S] [--v-eod V] [--current-sign ...] [--topic T]
-                 [--instance N] [--compare cc,ekf,ukf] [--period-s P] [--methods m1,m2]
-                 [--alpha A]
-
 FLIGHT_FILE is a bag, a CSV, a PX4 ULog (.ulg) or an ArduPilot DataFlash log (.bin); --instance
-picks the battery of a flight log.
+picks the battery of a flight log. In a bag, the battery is /battery/state or, in a run recorded
+in a namespace (bhm-demo's /b1), the one <namespace>/battery/state; the truth (the true SOC as
+`percentage`) is the truth/battery_state beside it, or --truth-topic.
 
 Writes DIR/estimates.csv, DIR/predictions.csv, DIR/metrics.json (with the prognostic metrics of
 every method under "prognostics", against the alpha cone) and plots (soc.png, soc_error.png,
-rul.png: RUL and EOD predictions with their bounds in the alpha cone, as paper 002's Fig. 13).
-With --compare, runs each estimator and prints one table like paper 001's Tables 3-4 (end SOC,
-MAX and RMSE of the SOC error), writing each run to DIR/<estimator>/.
+rul.png: RUL and EOD predictions with their bounds in the alpha cone). With --compare, runs
+each estimator and prints one table (end SOC, MAX and RMSE of the SOC error), writing each run
+to DIR/<estimator>/. A progress bar goes to stderr when it is a terminal (not with --quiet).
 """
 from __future__ import annotations
 
@@ -26,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
@@ -34,8 +30,10 @@ from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prognostics import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
 from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate, point_eod_s
-from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
 from bhm_nodes.config.share import packaged_battery_file
+from bhm_nodes.recordings.recording import (CURRENT_SIGNS, DEFAULT_TOPIC, Recording,
+                                            RecordingError, read_recording)
+from bhm_nodes.tools.cli import add_progress_option, make_parser, progress_bar
 
 
 def write_estimates(path: Path, ev: Evaluation, state_names: tuple[str, ...]) -> None:
@@ -70,7 +68,7 @@ def write_predictions(path: Path, ev: Evaluation) -> None:
 
 
 def plot_rul(ax_rul: Any, ax_eod: Any, ev: Evaluation, alpha: float) -> None:
-    """Paper 002's Fig. 13: RUL and EOD predictions with their bounds against the truth.
+    """RUL and EOD predictions with their bounds against the truth (paper 002's Fig. 13).
 
     Each method's point prediction (the median, `point_eod_s`) with error bars from its lower
     to its upper bound; the true RUL with the
@@ -156,8 +154,8 @@ def run_one(recording: Recording, battery: Battery, config: EvaluationConfig, ou
             *, show_progress: bool) -> Evaluation:
     """Evaluate, then write the CSVs, the metrics and the plots into `out_dir`."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=len(recording), unit='sample', disable=not show_progress,
-              desc=config.tracker.estimator, leave=False) as bar:
+    with progress_bar(enabled=show_progress, total=len(recording), unit='sample',
+                      desc=config.tracker.estimator) as bar:
         ev = evaluate(recording, battery, config, progress=bar.update)
     write_estimates(out_dir / 'estimates.csv', ev, ev.state_names)
     write_predictions(out_dir / 'predictions.csv', ev)
@@ -187,24 +185,31 @@ def _instance(text: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Console script `bhm-evaluate`; 2 on bad input, with one line on stderr."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('flight', type=Path,
+    parser = make_parser('bhm-evaluate', '\n\n'.join(__doc__.split('\n\n')[:2]))
+    parser.add_argument('flight', type=Path, metavar='FLIGHT_FILE',
                         help='recording: bag (dir, .mcap, .db3), CSV, PX4 ULog (.ulg) or '
                              'ArduPilot DataFlash log (.bin), recognised from its first bytes')
     parser.add_argument('--battery', type=Path, default=None,
-                        help='battery file (default: the packaged paper-000 preset)')
+                        help='battery file (default: the packaged battery_paper000_6s.yaml)')
     parser.add_argument('--output', type=Path, required=True, help='output directory')
-    parser.add_argument('--estimator', default='ekf', choices=ESTIMATOR_NAMES)
+    parser.add_argument('--estimator', default='ekf', choices=ESTIMATOR_NAMES,
+                        help='estimation method')
     parser.add_argument('--compare', default=None,
                         help=f'comma-separated estimators to compare, from {ESTIMATOR_NAMES}')
     parser.add_argument('--initial-soc', type=float, default=None,
                         help='SOC at the first sample (default: from the first voltage)')
-    parser.add_argument('--v-eod', type=float, default=None, help='cut-off voltage (V, pack)')
+    parser.add_argument('--v-eod', type=float, default=None,
+                        help="cut-off voltage (V, pack; default: the battery file's)")
     parser.add_argument('--flight-plan', type=Path, default=None,
-                        help='flight plan YAML; default: forecast from the recent load')
-    parser.add_argument('--current-sign', default='discharge-positive', choices=CURRENT_SIGNS)
-    parser.add_argument('--topic', default=DEFAULT_TOPIC, help='BatteryState topic in a bag')
+                        help='flight plan YAML (default: forecast from the recent load)')
+    parser.add_argument('--current-sign', default='discharge-positive', choices=CURRENT_SIGNS,
+                        help='sign of the current column of a CSV')
+    parser.add_argument('--topic', default=None,
+                        help=f'BatteryState topic in a bag (default: {DEFAULT_TOPIC}, or the '
+                             'one <namespace>/battery/state of a bag recorded in a namespace)')
+    parser.add_argument('--truth-topic', default=None,
+                        help='BatteryState topic of the true SOC (percentage) in a bag '
+                             '(default: truth/battery_state beside --topic, if the bag has it)')
     parser.add_argument('--instance', type=_instance, default=0,
                         help='battery instance in a flight log: the battery_status instance of '
                              'a ULog, the BAT Inst of a DataFlash log (BAT/BAT2 before '
@@ -215,13 +220,14 @@ def main(argv: list[str] | None = None) -> int:
                              ' the first is the one scored')
     parser.add_argument('--alpha', type=float, default=0.3,
                         help='half-width of the accuracy cone of the prognostic metrics and of '
-                             'rul.png, a fraction of the true RUL (paper 002: 0.3)')
-    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+                             'rul.png, a fraction of the true RUL')
+    add_progress_option(parser)
     args = parser.parse_args(argv)
     try:
         battery = load_battery(args.battery or packaged_battery_file())
-        recording = read_recording(args.flight, topic=args.topic, current_sign=args.current_sign,
-                                   instance=args.instance)
+        recording = read_recording(args.flight, topic=args.topic,
+                                   truth_topic=args.truth_topic,
+                                   current_sign=args.current_sign, instance=args.instance)
         for warning in recording.warnings:
             print(f'bhm-evaluate: warning: {warning}', file=sys.stderr)
         plan = load_flight_plan(args.flight_plan) if args.flight_plan else None
@@ -236,12 +242,11 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             msg = f'--compare: unknown estimators {unknown}; expected {ESTIMATOR_NAMES}'
             raise ValueError(msg)
-        show = not args.quiet and sys.stderr.isatty()
         results = {}
         for name in names:
             config = replace(base, tracker=replace(base.tracker, estimator=name))
             out_dir = args.output / name if args.compare else args.output
-            results[name] = run_one(recording, battery, config, out_dir, show_progress=show)
+            results[name] = run_one(recording, battery, config, out_dir, show_progress=args.progress)
     except (BatteryFileError, RecordingError, ValueError) as err:
         print(f'bhm-evaluate: {err}', file=sys.stderr)
         return 2

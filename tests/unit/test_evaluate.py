@@ -193,3 +193,46 @@ def test_prognostics_in_metrics_json(flight_csv: Path, tmp_path: Path) -> None:
 def test_bad_alpha(flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main([str(flight_csv), '--output', str(tmp_path), '--quiet', '--alpha', '1.5']) == 2
     assert 'alpha must be in (0, 1), got 1.5' in capsys.readouterr().err
+
+
+def _namespaced_bag(csv: Path, bag: Path, namespace: str) -> Path:
+    """The flight of `csv` as a run recorded in `namespace` (as bhm-demo's /b1): the sensor on
+    <ns>/battery/state, the truth on <ns>/truth/battery_state, nothing at the top level."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from bhm_nodes.recordings.recording import BATTERY_STATE, typestore
+    from bhm_nodes.sim.output import START_NS, battery_state
+
+    data = np.loadtxt(csv, delimiter=',', skiprows=1)[:400]   # 40 s: enough to score
+    store = typestore()
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        sensor = writer.add_connection(f'{namespace}/battery/state', BATTERY_STATE,
+                                       typestore=store)
+        truth = writer.add_connection(f'{namespace}/truth/battery_state', BATTERY_STATE,
+                                      typestore=store)
+        for t, v, i, soc in data:
+            stamp_ns = START_NS + int(round(t * 1e9))
+            for conn, percentage in ((sensor, float('nan')), (truth, soc)):
+                msg = battery_state(store, stamp_ns * 1e-9, v, i, percentage, 6.0)
+                writer.write(conn, stamp_ns, store.serialize_cdr(msg, BATTERY_STATE))
+    return bag
+
+
+def test_namespaced_bag_is_scored(flight_csv: Path, tmp_path: Path,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A run recorded in a namespace (bhm-demo's bag) is scored against its truth: the battery
+    topic is found, and the truth beside it, or the one --truth-topic names."""
+    bag = _namespaced_bag(flight_csv, tmp_path / 'bag', '/b1')
+    fast = ['--quiet', '--estimator', 'cc', '--methods', 'soc_slope_ema', '--period-s', '30.0']
+    for extra in ([], ['--topic', '/b1/battery/state', '--truth-topic',
+                       '/b1/truth/battery_state']):
+        assert main([str(bag), '--output', str(tmp_path / 'out'), *fast, *extra]) == 0
+        out = capsys.readouterr().out
+        assert 'SOC RMSE - %' not in out, (extra, out)
+        rmse = json.loads((tmp_path / 'out' / 'metrics.json').read_text())['soc_rmse']
+        assert 0.0 < rmse < 0.05, extra
+    assert main([str(bag), '--output', str(tmp_path / 'o2'), *fast,
+                 '--truth-topic', '/truth/battery_state']) == 2
+    err = capsys.readouterr().err
+    assert "truth topic '/truth/battery_state' is not in the bag" in err
+    assert 'Traceback' not in err
