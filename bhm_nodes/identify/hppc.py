@@ -25,7 +25,7 @@ loaded battery (the product's own model, `bhm_nodes.core.battery.load_battery`) 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -215,8 +215,11 @@ class Identification:
 # --- the pipeline ------------------------------------------------------------------------------
 
 def identify_hppc(record: Recording, config: IdentifyConfig, *,
-                  ocv_shape: OcvShape | None = None) -> Identification:
+                  ocv_shape: OcvShape | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> Identification:
     """Identify a battery model from an HPPC record (see the module docstring).
+
+    `progress(rounds done, rounds)` is called after each round of the fit (the long part).
 
     Raises
     ------
@@ -271,7 +274,7 @@ def identify_hppc(record: Recording, config: IdentifyConfig, *,
                    for n, lv in enumerate(levels)]
     bounds = _tau_bounds(t, pulses, windows_idx, config)
     fitted = _fit_levels(t, v, i, soc, levels, pulse_results, windows_idx, points, bounds,
-                         config, ocv_shape, q_used)
+                         config, ocv_shape, q_used, progress)
     table, pinned, corrected, r0_levels, fits = fitted
 
     residual = corrected - table(point_soc)
@@ -330,7 +333,8 @@ def _merge_levels(level_soc: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]
 def _fit_levels(t: FloatArray, v: FloatArray, i: FloatArray, soc: FloatArray,
                 levels: list[list[Pulse]], pulse_results: list[list[PulseResult]],
                 windows_idx: list[tuple[int, int]], points: list[OcvPoint], bounds: TauBounds,
-                config: IdentifyConfig, ocv_shape: OcvShape | None, capacity_ah: float
+                config: IdentifyConfig, ocv_shape: OcvShape | None, capacity_ah: float,
+                progress: Callable[[int, int], None] | None = None
                 ) -> tuple[OcvTable, PinnedShape | None, FloatArray, FloatArray, list[WindowFit]]:
     """Steps 3-5 of the module docstring: OCV, R0, RC branches, iterated.
 
@@ -350,7 +354,8 @@ def _fit_levels(t: FloatArray, v: FloatArray, i: FloatArray, soc: FloatArray,
     spline_range = (float(level_soc.min()) - 0.01, 1.01)
     table, pinned = _ocv_table(ocv_shape, point_soc, corrected, spline_range, capacity_ah)
     fits: list[WindowFit] = []
-    for last in [False] * config.ocv_iterations + [True]:
+    rounds = config.ocv_iterations + 1
+    for done, last in enumerate([False] * config.ocv_iterations + [True], start=1):
         r0_bp = np.array([np.mean(r0_levels[bp_index == n]) for n in range(bp.size)])
         if config.tau_mode == 'joint':
             fits = _fit_joint(t, v, i, soc, table, bp, bp_index, r0_bp, windows_idx,
@@ -360,6 +365,8 @@ def _fit_levels(t: FloatArray, v: FloatArray, i: FloatArray, soc: FloatArray,
             windows = [_make_window(t, v, i, soc, lo, hi, table, bp, r0_bp, 3.0 * bounds.max_s)
                        for lo, hi in windows_idx]
             fits = fit_windows(windows, config.n_branches, bounds)
+        if progress is not None:
+            progress(done, rounds)
         if last:
             return table, pinned, corrected, r0_bp[bp_index], fits
         polarization = _polarization(t, i, soc, level_soc, r0_levels, fits)

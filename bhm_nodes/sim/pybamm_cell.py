@@ -27,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import os
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -110,11 +110,27 @@ def pybamm_cell(set_name: str = DEFAULT_SET, *,
                       pybamm=pybamm, model=model, params=params)
 
 
-def _solve(cell: PybammCell, experiment: Any, initial_soc: float) -> Any:
+def _solve(cell: PybammCell, experiment: Any, initial_soc: float,
+           progress: Callable[[int, int], None] | None = None) -> Any:
+    """Solve `experiment`; `progress(done, total)` after each of its steps."""
     sim = cell.pybamm.Simulation(cell.model, parameter_values=cell.params,
                                  experiment=experiment)
+    callbacks = []
+    if progress is not None:
+        total, report = len(experiment.steps), progress
+
+        class StepDone(cell.pybamm.callbacks.Callback):   # type: ignore[misc, name-defined]
+            def __init__(self) -> None:
+                super().__init__()
+                self.done = 0
+
+            def on_step_end(self, logs: Any) -> None:
+                self.done += 1
+                report(self.done, total)
+
+        callbacks.append(StepDone())
     try:
-        return sim.solve(initial_soc=initial_soc)
+        return sim.solve(initial_soc=initial_soc, callbacks=callbacks or None)
     except cell.pybamm.SolverError as err:
         msg = f'PyBaMM could not simulate the experiment: {" ".join(str(err).split())}'
         raise SimulationError(msg) from err
@@ -306,9 +322,11 @@ def _sample(steps: list[_Dense], grid: FloatArray) -> tuple[FloatArray, ...]:
 
 def fly_pybamm(cell: PybammCell, plan: FlightPlan, pack: Pack, *, initial_soc: float = 1.0,
                rate_hz: float = 10.0, max_duration_s: float = 14400.0,
-               after_eod_s: float = 0.0) -> TruthFlight:
+               after_eod_s: float = 0.0,
+               progress: Callable[[int, int], None] | None = None) -> TruthFlight:
     """Fly `plan` on a pack of PyBaMM cells from a rested `initial_soc` (see the module
     docstring); pack-level results on the sensor grid plus the EOD instant and the last one.
+    `progress(legs flown, legs)` is called as PyBaMM ends each leg (the solve takes minutes).
 
     A crossing of the cut-off is flown on for `after_eod_s`, down to the set's own lower voltage
     limit at most (nothing is simulated below it).
@@ -321,7 +339,7 @@ def fly_pybamm(cell: PybammCell, plan: FlightPlan, pack: Pack, *, initial_soc: f
     v_stop = v_cut if after_eod_s == 0.0 else cell.v_min_v
     steps = [(_cell_step(cell, leg, pack, dt, v_stop),) for leg in legs]
     experiment = cell.pybamm.Experiment(steps, termination=f'{v_stop:.6g} V')
-    sol = _solve(cell, experiment, initial_soc)
+    sol = _solve(cell, experiment, initial_soc, progress)
     dense, eod = _dense_steps(sol, v_cut, after_eod_s)
     end = dense[-1].t[-1]
     if not end > 0.0 or dense[0].v[0] <= v_cut:

@@ -7,7 +7,6 @@ the EOD predictions against the true EOD.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import random
 import sys
@@ -19,16 +18,19 @@ from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.recordings.recording import RecordingError
 from bhm_nodes.config.share import packaged_battery_file, share_file
 from bhm_nodes.evaluation.bag_summary import summarize_bag
+from bhm_nodes.tools.cli import make_parser, summary_of
 from bhm_nodes.tools.launch import DescriptionError, load_description, run
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; 0 when the graph ran and the run could be summarized."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser = make_parser('bhm-demo', summary_of(__doc__) + '\n\n' + __doc__.split('\n\n')[1])
     parser.add_argument('--output', type=Path, default=None,
-                        help='run directory (default runs/demo-<time>)')
-    parser.add_argument('--rate', type=float, default=20.0, help='replay speed factor')
-    parser.add_argument('--estimator', default='ekf', choices=ESTIMATOR_NAMES)
+                        help='run directory (default: runs/demo-<date>-<time>)')
+    parser.add_argument('--rate', type=float, default=20.0,
+                        help='replay speed factor (1.0 = real time)')
+    parser.add_argument('--estimator', default='ekf', choices=ESTIMATOR_NAMES,
+                        help='estimation method of the estimator node')
     args = parser.parse_args(argv)
     run_dir = args.output or Path('runs') / time.strftime('demo-%Y%m%d-%H%M%S')
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,8 @@ from bhm_nodes.identify.ocv_fit import slow_branch
 from bhm_nodes.identify.readers import FORMATS, read_test_file
 from bhm_nodes.identify.segment import HppcError, SegmentConfig
 from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, RecordingError
-from bhm_nodes.tools.cli import run_cli
+from bhm_nodes.tools.cli import (add_progress_option, make_parser, progress_bar, run_cli,
+                                summary_of)
 
 PROG = 'bhm-identify'
 
@@ -82,11 +83,12 @@ def _positive_float(text: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n\n')[0])
-    parser.add_argument('hppc_file', type=Path,
+    parser = make_parser(PROG, summary_of(__doc__) + '\n\n' + __doc__.split('\n\n')[2])
+    parser.add_argument('hppc_file', type=Path, metavar='HPPC_FILE',
                         help='HPPC test: CSV, bag, Arbin export, PX4 ULog or ArduPilot '
                         'DataFlash log')
-    parser.add_argument('--model', choices=MODELS, required=True)
+    parser.add_argument('--model', choices=MODELS, required=True,
+                        help='equivalent-circuit model to identify')
     parser.add_argument('--capacity-ah', type=_positive_float, required=True,
                         help='nominal capacity of the tested cell, Ah (the measured one is used '
                         'when the test runs from full charge to the cut-off)')
@@ -115,7 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
                         'charge to the cut-off ended, else the record\'s minimum)')
     parser.add_argument('--v-max', type=_positive_float, default=None,
                         help='maximum voltage per cell (default: the record\'s maximum)')
-    parser.add_argument('--ocv-model', choices=OCV_MODELS, default='table')
+    parser.add_argument('--ocv-model', choices=OCV_MODELS, default='table',
+                        help='OCV curve written: a table of points, or a polynomial')
     parser.add_argument('--tau-mode', choices=TAU_MODES, default='joint',
                         help='time constants shared by all SOC levels, or per level')
     parser.add_argument('--window', choices=WINDOWS, default='block',
@@ -133,8 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='longest current step taken as a pulse, s')
     parser.add_argument('--ocv-rest-s', type=_positive_float, default=600.0,
                         help='shortest rest whose end voltage is an OCV point, s')
-    parser.add_argument('--min-levels', type=_positive_int, default=3)
+    parser.add_argument('--min-levels', type=_positive_int, default=3,
+                        help='fewest SOC levels with pulses the test must have')
     parser.add_argument('--name', default=None, help='battery name (default: output file stem)')
+    add_progress_option(parser)
     return parser
 
 
@@ -156,7 +161,10 @@ def run(args: argparse.Namespace) -> int:
                                     instance=args.instance)
         shape = slow_branch(ocv_record.time_s, ocv_record.voltage_v, ocv_record.current_a,
                             args.capacity_ah)
-    ident = identify_hppc(record, config, ocv_shape=shape)
+    with progress_bar(enabled=args.progress, total=config.ocv_iterations + 1,
+                      desc='fit rounds', unit='round') as bar:
+        ident = identify_hppc(record, config, ocv_shape=shape,
+                              progress=lambda done, _total: bar.update(done - bar.n))
     document = battery_document(ident, series=args.series, parallel=args.parallel,
                                 name=args.name or args.output.stem,
                                 source=f'bhm-identify {args.hppc_file}'

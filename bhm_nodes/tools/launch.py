@@ -2,7 +2,7 @@
 
     bhm-launch graph.yaml [--set replay.rate=20.0 ...]
 
-The description (see `config/launch_sample.yaml`)::
+The description (see config/launch_sample.yaml):
 
     environment: {ROS_DOMAIN_ID: '42'}      # optional, added to every node's environment
     nodes:
@@ -18,15 +18,14 @@ The description (see `config/launch_sample.yaml`)::
         stop_last: false                     # stopped after the others (e.g. a recorder)
 
 `${share}` is the installed share/bhm_nodes directory; relative paths are taken from the
-current directory, as the nodes themselves would take them. Every node's output is forwarded, each line prefixed with its
-name. Ctrl-C (SIGINT) or SIGTERM, or the exit of a node marked `on_exit: shutdown`, stops the
-graph: SIGINT to every node (the `stop_last` ones after the others), SIGTERM and then SIGKILL for
+current directory, as the nodes themselves would take them. Every node's output is forwarded,
+each line prefixed with its name. Ctrl-C (SIGINT) or SIGTERM, or the exit of a node marked
+`on_exit: shutdown`, stops the graph: SIGINT to every node (the `stop_last` ones after the others), SIGTERM and then SIGKILL for
 those that do not stop. The exit status is 0 when the graph ended as described, 1 when a node
 died unexpectedly (or a `shutdown` node failed), 2 for a bad description.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import signal
@@ -42,6 +41,7 @@ from typing import Any, TextIO
 import yaml
 
 from bhm_nodes.config.share import share_file
+from bhm_nodes.tools.cli import make_parser, summary_of
 
 ON_EXIT = ('fail', 'shutdown', 'restart', 'ignore')
 STOP_TIMEOUT_S = 5.0
@@ -319,8 +319,8 @@ def run(desc: Description, *, out: TextIO = sys.stdout) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Console script `bhm-launch`."""
-    parser = argparse.ArgumentParser(
-        description=__doc__.split('\n\n')[0], epilog='See the module docstring or README.')
+    parser = make_parser('bhm-launch', summary_of(__doc__),
+                         epilog='\n\n'.join(__doc__.split('\n\n')[2:]).strip())
     parser.add_argument('description', type=Path, help='YAML launch description')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                         help='override a parameter of a node (YAML value)')

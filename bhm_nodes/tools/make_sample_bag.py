@@ -1,4 +1,5 @@
-"""Make the shipped sample bag: a simulated drone flight on paper 000's 6S pack, to the cut-off.
+"""Make the shipped sample bag: a simulated drone flight on the packaged 6S pack
+(battery_paper000_6s.yaml), to the cut-off.
 
 The truth is `bhm_nodes.sim.truth` (two SOC-dependent RC branches, a Butler-Volmer overpotential,
 a perturbed OCV and 3 % less capacity than nominal), never the estimator's own model. The flight
@@ -10,7 +11,6 @@ The sensor adds Gaussian noise to voltage and current and a small current bias.
 """
 from __future__ import annotations
 
-import argparse
 import shutil
 from pathlib import Path
 
@@ -22,6 +22,7 @@ from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.sim.flight import Multirotor, power_profile
 from bhm_nodes.sim.output import SimulatedRecording, write_bag as write_simulated_bag
 from bhm_nodes.sim.truth import TruthCell, simulate_power
+from bhm_nodes.tools.cli import make_parser
 
 SIM_DT_S = 0.02
 SENSOR_DT_S = 0.1
@@ -111,10 +112,10 @@ def write_plan(path: Path, drone: Multirotor) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Command line: write the sample bag."""
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--output', type=Path, default=Path('bags/sample_flight'))
-    parser.add_argument('--seed', type=int, default=7)
+    parser = make_parser('make_sample_bag', __doc__.strip())
+    parser.add_argument('--output', type=Path, default=Path('bags/sample_flight'),
+                        help='bag directory to write')
+    parser.add_argument('--seed', type=int, default=7, help='seed of the sensor noise')
     parser.add_argument('--plan', type=Path, default=Path('config/missions/sample_flight.yaml'),
                         help='where to write the flight plan of the mission')
     args = parser.parse_args(argv)

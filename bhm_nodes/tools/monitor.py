@@ -43,6 +43,7 @@ from bhm_nodes.ground_station.view import (DiagnosticReading, EodReading, Monito
                                     SocReading, StateReading, accepts, battery_from_topic,
                                     battery_key, render, subscription_qos)
 from bhm_nodes.ros import conversions as conv
+from bhm_nodes.tools.cli import make_parser, summary_of
 
 AIRCRAFT_SUFFIX = 'bhm/aircraft/eod'
 DIAGNOSTICS_TOPIC = '/diagnostics'
@@ -241,18 +242,18 @@ def _positive(text: str) -> float:
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     """Command-line options (ROS arguments already removed)."""
-    parser = argparse.ArgumentParser(
-        prog='bhm-monitor', description=__doc__.split('\n\n')[0],
+    parser = make_parser(
+        'bhm-monitor', summary_of(__doc__),
         epilog='The ROS graph is the one of ROS_DOMAIN_ID; ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET '
                '(the default) is needed to see another machine.')
     parser.add_argument('--battery', action='append', default=[], metavar='NAMESPACE',
                         help='battery namespace to show (repeatable); default: discover them')
     parser.add_argument('--silence-s', type=_positive, default=3.0,
-                        help='a battery without a message for this long is SILENT (default 3)')
+                        help='a battery without a message for this long is SILENT, s')
     parser.add_argument('--period-s', type=_positive, default=1.0,
-                        help='refresh period (default 1)')
+                        help='refresh period, s')
     parser.add_argument('--rescan-s', type=_positive, default=1.0,
-                        help='period of the graph scan for new batteries (default 1)')
+                        help='period of the graph scan for new batteries, s')
     parser.add_argument('--plain', action='store_true',
                         help='one block per refresh, no control codes (default when not a TTY)')
     parser.add_argument('--duration-s', type=_positive, default=None,
@@ -260,7 +261,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--once', action='store_true',
                         help='wait for data (up to --wait-s), print one block, exit')
     parser.add_argument('--wait-s', type=_positive, default=10.0,
-                        help='with --once: longest wait for every battery to send data')
+                        help='with --once: longest wait for every battery to send data, s')
     parser.add_argument('--method', default='',
                         help="prediction method to show; default: the prognoser's first method")
     args = parser.parse_args(argv)

@@ -28,7 +28,8 @@ from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.flight_plan import FlightPlan, FlightPlanError, load_flight_plan
 from bhm_nodes.sim.mission import SimulationError, TruthFlight, fly_battery, measure
 from bhm_nodes.sim.output import write_bag, write_csv
-from bhm_nodes.tools.cli import run_cli
+from bhm_nodes.tools.cli import (add_progress_option, make_parser, progress_bar, run_cli,
+                                summary_of)
 
 PROG = 'bhm-simulate'
 TRUTHS = ('battery', 'pybamm')
@@ -61,22 +62,25 @@ def _nonnegative_float(text: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n\n')[0])
+    parser = make_parser(PROG, summary_of(__doc__) + '\n\n' + __doc__.split('\n\n')[2])
     parser.add_argument('--flight-plan', type=Path, required=True, help='flight plan YAML')
     parser.add_argument('--battery', type=Path, default=None,
                         help='battery file: the truth with --truth battery (required); with '
                         '--truth pybamm the default pack topology and cut-off')
     parser.add_argument('--output', type=Path, required=True,
                         help='bag directory (mcap-bag) or CSV file (csv) to create')
-    parser.add_argument('--truth', choices=TRUTHS, default='battery')
-    parser.add_argument('--pybamm-set', default='Ecker2015', help='PyBaMM parameter set')
+    parser.add_argument('--truth', choices=TRUTHS, default='battery',
+                        help="what flies the plan: the battery file's model, or a PyBaMM cell")
+    parser.add_argument('--pybamm-set', default='Ecker2015',
+                        help='PyBaMM parameter set (one that holds the plan\'s rate)')
     parser.add_argument('--series', type=_positive_int, default=None,
                         help='PyBaMM cells in series (default: the battery file\'s, else 1)')
     parser.add_argument('--parallel', type=_positive_int, default=None,
                         help='PyBaMM cells in parallel (default: the battery file\'s, else 1)')
     parser.add_argument('--initial-soc', type=_positive_float, default=1.0,
                         help='true SOC at t = 0, rested (0 < SOC <= 1)')
-    parser.add_argument('--rate-hz', type=_positive_float, default=10.0, help='sample rate')
+    parser.add_argument('--rate-hz', type=_positive_float, default=10.0,
+                        help='sample rate, Hz')
     parser.add_argument('--voltage-noise-std', type=_nonnegative_float, default=0.0,
                         help='sensor voltage noise, V (pack)')
     parser.add_argument('--current-noise-std', type=_nonnegative_float, default=0.0,
@@ -87,7 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--v-eod', type=_positive_float, default=None,
                         help='cut-off voltage of the pack, V (default: the battery file\'s; '
                         'PyBaMM without a battery file: series x the set\'s lower limit)')
-    parser.add_argument('--format', dest='out_format', choices=FORMATS, default='mcap-bag')
+    parser.add_argument('--format', dest='out_format', choices=FORMATS, default='mcap-bag',
+                        help='a rosbag2 MCAP directory or a CSV file')
     parser.add_argument('--thermal-h', type=_positive_float, default=25.0,
                         help='PyBaMM heat transfer coefficient, W/m2K (lumped thermal model)')
     parser.add_argument('--max-duration-s', type=_positive_float, default=14400.0,
@@ -97,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
                         'a noisy measured voltage crosses it too (PyBaMM: not below the set\'s '
                         'own lower voltage limit)')
     parser.add_argument('--overwrite', action='store_true', help='replace an existing output')
+    add_progress_option(parser)
     return parser
 
 
@@ -108,9 +114,15 @@ def _fly_pybamm(args: argparse.Namespace, plan: FlightPlan,
     series = args.series or (battery.series if battery else 1)
     parallel = args.parallel or (battery.parallel if battery else 1)
     v_eod = args.v_eod or (battery.v_eod_v if battery else series * cell.v_min_v)
-    truth = fly_pybamm(cell, plan, Pack(series, parallel, v_eod), initial_soc=args.initial_soc,
-                       rate_hz=args.rate_hz, max_duration_s=args.max_duration_s,
-                       after_eod_s=args.after_eod_s)
+    with progress_bar(enabled=args.progress, total=None, desc='PyBaMM', unit='leg') as bar:
+        def advance(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        truth = fly_pybamm(cell, plan, Pack(series, parallel, v_eod),
+                           initial_soc=args.initial_soc, rate_hz=args.rate_hz,
+                           max_duration_s=args.max_duration_s, after_eod_s=args.after_eod_s,
+                           progress=advance)
     label = (f'PyBaMM {cell.set_name} DFN, lumped thermal (h = {cell.heat_transfer_w_m2k:g} '
              f'W/m2K), {series}S{parallel}P of {cell.capacity_ah:.4g} Ah cells (nominal '
              f'{cell.nominal_capacity_ah:.4g} Ah); SOC counted against the equilibrium capacity')

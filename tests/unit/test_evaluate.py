@@ -219,20 +219,29 @@ def _namespaced_bag(csv: Path, bag: Path, namespace: str) -> Path:
 
 
 def test_namespaced_bag_is_scored(flight_csv: Path, tmp_path: Path,
-                                  capsys: pytest.CaptureFixture[str]) -> None:
+                                  capsys: pytest.CaptureFixture[str],
+                                  monkeypatch: pytest.MonkeyPatch) -> None:
     """A run recorded in a namespace (bhm-demo's bag) is scored against its truth: the battery
     topic is found, and the truth beside it, or the one --truth-topic names."""
+    from bhm_nodes.recordings.recording import RecordingError, read_recording
+    from bhm_nodes.tools import evaluate as tool
+
+    monkeypatch.setattr(tool, 'plot', lambda *args, **kwargs: [])   # seconds, not under test
     bag = _namespaced_bag(flight_csv, tmp_path / 'bag', '/b1')
-    fast = ['--quiet', '--estimator', 'cc', '--methods', 'soc_slope_ema', '--period-s', '30.0']
-    for extra in ([], ['--topic', '/b1/battery/state', '--truth-topic',
-                       '/b1/truth/battery_state']):
-        assert main([str(bag), '--output', str(tmp_path / 'out'), *fast, *extra]) == 0
-        out = capsys.readouterr().out
-        assert 'SOC RMSE - %' not in out, (extra, out)
-        rmse = json.loads((tmp_path / 'out' / 'metrics.json').read_text())['soc_rmse']
-        assert 0.0 < rmse < 0.05, extra
-    assert main([str(bag), '--output', str(tmp_path / 'o2'), *fast,
-                 '--truth-topic', '/truth/battery_state']) == 2
+    assert main([str(bag), '--output', str(tmp_path / 'out'), '--quiet', '--estimator', 'cc',
+                 '--methods', 'soc_slope_ema', '--period-s', '30.0']) == 0
+    out = capsys.readouterr().out
+    assert 'cc: SOC RMSE ' in out and 'SOC RMSE - %' not in out, out
+    rmse = json.loads((tmp_path / 'out' / 'metrics.json').read_text())['soc_rmse']
+    assert 0.0 < rmse < 0.05
+    found = read_recording(bag, topic=None)
+    named = read_recording(bag, topic='/b1/battery/state',
+                           truth_topic='/b1/truth/battery_state')
+    assert found.soc_true is not None and named.soc_true is not None
+    np.testing.assert_array_equal(found.soc_true, named.soc_true)
+    assert np.isfinite(found.soc_true).all()
+    with pytest.raises(RecordingError, match="truth topic '/truth/battery_state' is not in"):
+        read_recording(bag, topic=None, truth_topic='/truth/battery_state')
+    assert main([str(bag), '--output', str(tmp_path / 'o2'), '--truth-topic', '/nope']) == 2
     err = capsys.readouterr().err
-    assert "truth topic '/truth/battery_state' is not in the bag" in err
-    assert 'Traceback' not in err
+    assert "truth topic '/nope' is not in the bag" in err and 'Traceback' not in err
