@@ -5,6 +5,10 @@ reliability of their publishers, so the serialized messages are written byte for
 definitions come from the rosbags Jazzy typestore plus the bhm_msgs `.msg` files, so the bag
 opens in Foxglove and replays through `sensor_replay`. The bag is closed cleanly (a valid MCAP
 with its summary) on SIGINT or SIGTERM.
+
+Its metadata is rosbag2's for Jazzy (format version 9, `ros_distro: jazzy`), with the QoS
+profiles each topic's publishers offered when it was subscribed (`offered_qos_profiles`), which
+`ros2 bag play` offers again on replay.
 """
 from __future__ import annotations
 
@@ -21,7 +25,10 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                QosReliability, QosTime)
 from rosbags.rosbag2 import StoragePlugin, Writer
+import yaml
 
 from bhm_nodes.recordings.recording import RecordingError, typestore
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, ConfigError, Param, check_executor, declare,
@@ -37,6 +44,52 @@ PARAMS = (
     # of several batteries at hundreds of hertz keeps up on a loaded two-core computer with it.
     dataclasses.replace(EXECUTOR_PARAM, default='events'),
 )
+
+
+ROS_DISTRO = 'jazzy'
+
+
+def _qos_time(duration: Any) -> QosTime:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return QosTime(sec=sec, nsec=nsec)
+
+
+def offered_qos(profile: QoSProfile) -> Qos:
+    """A publisher's QoS profile (as discovery reports it) in rosbags' terms, for the bag's
+    `offered_qos_profiles`."""
+    return Qos(
+        history=QosHistory(int(profile.history)), depth=int(profile.depth),
+        reliability=QosReliability(int(profile.reliability)),
+        durability=QosDurability(int(profile.durability)),
+        deadline=_qos_time(profile.deadline), lifespan=_qos_time(profile.lifespan),
+        liveliness=QosLiveliness(int(profile.liveliness)),
+        liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def _with_ros_distro(text: str) -> str:
+    """Bag metadata (YAML, whole or the bag-file information alone) with `ros_distro` Jazzy."""
+    document = yaml.safe_load(text)
+    info = document.get('rosbag2_bagfile_information', document)
+    info['ros_distro'] = ROS_DISTRO
+    return yaml.safe_dump(document, sort_keys=False, default_flow_style=False)
+
+
+class JazzyWriter(Writer):
+    """rosbags' rosbag2 writer, with the metadata saying the distribution it was recorded on
+    (rosbags writes `ros_distro: rosbags`), in metadata.yaml and in the MCAP's own copy."""
+
+    def close(self) -> None:
+        storage = self.storage
+        if storage is not None:
+            close_storage = storage.close
+
+            def close_with_distro(version: int, metadata: str) -> None:
+                close_storage(version, _with_ros_distro(metadata).strip())
+
+            storage.close = close_with_distro   # type: ignore[method-assign]
+        super().close()
+        self.metapath.write_text(_with_ros_distro(self.metapath.read_text('utf-8')), 'utf-8')
 
 
 def _message_class(ros_type: str) -> Any:
@@ -61,7 +114,7 @@ class Recorder(Node):
         self.exclude = set(p['exclude'])
         self.store = typestore()
         self.output.parent.mkdir(parents=True, exist_ok=True)
-        self.writer = Writer(self.output, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer = JazzyWriter(self.output, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.connections: dict[str, Any] = {}
         self.ignored: set[str] = set()
@@ -71,7 +124,7 @@ class Recorder(Node):
         self.get_logger().info(f'recording to {self.output}')
 
     def discover(self) -> None:
-        """Subscribe to every new topic worth recording."""
+        """Subscribe to every new topic worth recording that has a publisher."""
         for topic, types in self.get_topic_names_and_types():
             if topic in self.connections or topic in self.ignored or topic in self.exclude:
                 continue
@@ -79,19 +132,26 @@ class Recorder(Node):
                 continue
             ros_type = types[0]
             rosbags_type = ros_type if '/msg/' in ros_type else ros_type.replace('/', '/msg/', 1)
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                # Only subscribers so far: wait for a publisher, whose QoS the subscription
+                # must match and the bag records.
+                continue
             try:
                 cls = _message_class(ros_type)
-                conn = self.writer.add_connection(topic, rosbags_type, typestore=self.store)
+                conn = self.writer.add_connection(
+                    topic, rosbags_type, typestore=self.store,
+                    offered_qos_profiles=[offered_qos(i.qos_profile) for i in infos])
             except Exception as err:  # unknown type: say so once, record the rest
                 self.ignored.add(topic)
                 self.get_logger().warn(f'not recording {topic} ({ros_type}): {err}')
                 continue
             self.connections[topic] = conn
             self.create_subscription(cls, topic, self._writer_for(topic),
-                                     self._qos_for(topic), raw=True)
+                                     self._qos_for(infos), raw=True)
 
-    def _qos_for(self, topic: str) -> QoSProfile:
-        infos = self.get_publishers_info_by_topic(topic)
+    @staticmethod
+    def _qos_for(infos: list[Any]) -> QoSProfile:
         reliable = bool(infos) and all(
             i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = bool(infos) and all(

@@ -6,6 +6,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import BatteryState
 
@@ -47,6 +48,18 @@ def test_launch_runs_the_sample_graph_and_records_it(ros_env: dict[str, str],
                                      - read_recording(sample_bag()).time_s[0])) < 2.0
     assert set(summary.predictions) == {'unscented', 'voltage_sim_mean_power', 'soc_slope_ema'}
     assert 'lambda 0.50' in summary.format()
+    # rosbag2's metadata for Jazzy, with the QoS the publishers offered (as discovery reports
+    # them: history unknown, infinite durations).
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['ros_distro'] == 'jazzy'
+    offered = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+               for t in info['topics_with_message_count']}
+    [replay] = offered['/b1/battery/state']
+    assert (replay['reliability'], replay['durability']) == ('reliable', 'volatile')
+    [soc] = offered['/b1/bhm/soc']
+    assert (soc['reliability'], soc['durability']) == ('reliable', 'transient_local')
+    assert soc['deadline'] == {'sec': 9223372036, 'nsec': 854775807}
+    assert all(profiles for profiles in offered.values())
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
