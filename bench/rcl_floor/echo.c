@@ -60,7 +60,7 @@ int main(int argc, char **argv) {
       out.header.stamp = in.header.stamp;
       out.soc = soc;
       out.voltage_v = in.voltage;
-      out.discharge_current_a = -in.current;
+      out.current_a = in.current;
       CHECK(rcl_publish(&pub, &out, NULL));
     }
   }

@@ -69,8 +69,9 @@ def _messages(reader: AnyReader, topic: str) -> list[Any]:
     return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
 
 
-def summarize_bag(path: Path, *, namespace: str = '', v_eod_v: float) -> RunSummary:
+def summarize_bag(path: str | Path, *, namespace: str = '', v_eod_v: float) -> RunSummary:
     """Summarize the run recorded in bag `path` for the battery in `namespace`."""
+    path = Path(path)
     ns = namespace.rstrip('/')
     try:
         with AnyReader([path], default_typestore=typestore()) as reader:

@@ -25,7 +25,7 @@
  *
  * `EstimateLoop(node_pointer, callback, input_topic, input_qos)` is the same machinery for the
  * prognoser's input: it takes each SocEstimate and calls `callback(sec, nanosec, soc, soc_std,
- * voltage_v, discharge_current_a, voltage_pred_v, innovation_v, innovation_std_v, status,
+ * voltage_v, current_a, voltage_pred_v, innovation_v, innovation_std_v, status,
  * status_message, state, covariance)` (tuples of floats), publishing nothing.
  *
  * `loop.set_fast(core, capacity_ah, *conversions.fast_path_conversions())` gives it the tracker's
@@ -324,7 +324,7 @@ static int fill_outputs(SampleLoop *self, PyObject *answer) {
   bhm_msgs__msg__SocEstimate *out = &self->soc_out;
   double *fields[] = {&out->soc, &out->soc_std, &out->soc_lower, &out->soc_upper,
                       &out->charge_ah, &out->capacity_ah, &out->voltage_v,
-                      &out->discharge_current_a, &out->power_w, &out->voltage_pred_v,
+                      &out->current_a, &out->power_w, &out->voltage_pred_v,
                       &out->innovation_v, &out->innovation_std_v};
   const Py_ssize_t n_fields = (Py_ssize_t)(sizeof fields / sizeof fields[0]);
   if (!PyTuple_Check(soc_fields) || PyTuple_GET_SIZE(soc_fields) != n_fields) {
@@ -424,8 +424,8 @@ static int fill_fast_outputs(SampleLoop *self, const bhm_fast_result *res, doubl
   out->charge_ah = soc * cap;
   out->capacity_ah = cap;
   out->voltage_v = v;
-  out->discharge_current_a = i;
-  out->power_w = v * i;
+  out->current_a = i / self->discharge_sign;   /* BatteryState's sign, as the message's */
+  out->power_w = v * out->current_a;
   out->voltage_pred_v = res->voltage_pred_v;
   out->innovation_v = res->innovation_v;
   out->innovation_std_v = res->innovation_std_v;
@@ -522,7 +522,7 @@ static void handle_estimate(SampleLoop *self, PyThreadState *thread_state) {
     answer = PyObject_CallFunction(
         self->callback, "iIdddddddis#OO", (int)in->header.stamp.sec,
         (unsigned int)in->header.stamp.nanosec, in->soc, in->soc_std, in->voltage_v,
-        in->discharge_current_a, in->voltage_pred_v, in->innovation_v, in->innovation_std_v,
+        in->current_a, in->voltage_pred_v, in->innovation_v, in->innovation_std_v,
         (int)in->status, in->status_message.data ? in->status_message.data : "",
         (Py_ssize_t)in->status_message.size, state, covariance);
   }
@@ -832,7 +832,7 @@ static PyTypeObject EstimateLoopType = {
     .tp_name = "bhm_nodes.ros._sample_loop.EstimateLoop",
     .tp_doc = PyDoc_STR("A SocEstimate subscription in C whose numbers go to a Python callable: "
                         "EstimateLoop(node_pointer, callback, input_topic, input_qos); callback(sec, nanosec, soc, soc_std, voltage_v, "
-                        "discharge_current_a, voltage_pred_v, innovation_v, innovation_std_v, "
+                        "current_a, voltage_pred_v, innovation_v, innovation_std_v, "
                         "status, status_message, state, covariance) with tuples of floats."),
     .tp_basicsize = sizeof(SampleLoop),
     .tp_flags = Py_TPFLAGS_DEFAULT,

@@ -78,7 +78,6 @@ class AircraftSummaryNode(Node):
             out.eod_mean_s = out.eod_median_s = status.t_s + status.rul_mean_s
             out.eod_lower_s = status.t_s + status.rul_lower_s
             out.eod_upper_s = status.t_s + status.rul_upper_s
-            out.eod_stamp = conv.s_to_time(out.eod_mean_s)
             out.bounds_probability = msg.bounds_probability
             out.horizon_reached = math.isfinite(status.rul_mean_s)
             out.warning = status.warning

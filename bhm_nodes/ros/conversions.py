@@ -1,8 +1,8 @@
 """The one place that knows both ROS messages and the core's types (and the sign convention).
 
-`sensor_msgs/BatteryState.current` is negative when discharging; the core's current is positive
-when discharging (docs/equations.md, Conventions). The conversion happens here, once, in each
-direction.
+`sensor_msgs/BatteryState.current` is negative when discharging, and so is every current in the
+bhm_msgs messages (`SocEstimate.current_a`); the core's current is positive when discharging
+(docs/equations.md, Conventions). The conversion happens here, once, in each direction.
 """
 from __future__ import annotations
 
@@ -48,7 +48,13 @@ def _sec_nanosec(t_s: float) -> tuple[int, int]:
 
 # BatteryState's current is negative when discharging; the core's is positive: the one place
 # that says so (the estimator's C sample loop takes it from here too, `fast_path_conversions`).
+# A message's current times DISCHARGE_SIGN is the core's; the core's divided by it, a message's.
 DISCHARGE_SIGN = -1.0
+
+
+def discharge_current_a(msg: SocEstimateMsg) -> float:
+    """The current of a `bhm_msgs/SocEstimate`, positive when discharging (the core's sign)."""
+    return DISCHARGE_SIGN * float(msg.current_a)
 
 
 def sample_from_battery_state(msg: BatteryState) -> Sample:
@@ -106,7 +112,7 @@ def soc_estimate_msg(est: SocEstimate, *, frame_id: str, capacity_ah: float, mod
     header.stamp.sec, header.stamp.nanosec = _sec_nanosec(est.t_s)
     header.frame_id = frame_id
     (msg.soc, msg.soc_std, msg.soc_lower, msg.soc_upper, msg.charge_ah, msg.capacity_ah,
-     msg.voltage_v, msg.discharge_current_a, msg.power_w, msg.voltage_pred_v, msg.innovation_v,
+     msg.voltage_v, msg.current_a, msg.power_w, msg.voltage_pred_v, msg.innovation_v,
      msg.innovation_std_v) = soc_estimate_fields(est, capacity_ah)
     msg.state_names = list(state_names)
     msg.state = _doubles(est.state)
@@ -120,11 +126,13 @@ def soc_estimate_msg(est: SocEstimate, *, frame_id: str, capacity_ah: float, mod
 
 def soc_estimate_fields(est: SocEstimate, capacity_ah: float) -> tuple[float, ...]:
     """The float fields of `bhm_msgs/SocEstimate` from `soc` to `innovation_std_v`, in the
-    message's order (the estimator's C sample path fills its message from these too)."""
+    message's order (the estimator's C sample path fills its message from these too): the
+    current and the power in BatteryState's sign, negative when discharging."""
     soc, soc_std, capacity = est.soc, est.soc_std, float(capacity_ah)
+    current = est.current_a / DISCHARGE_SIGN
     return (soc, soc_std, min(max(soc - 2.0 * soc_std, 0.0), 1.0),
             min(max(soc + 2.0 * soc_std, 0.0), 1.0), soc * capacity, capacity, est.voltage_v,
-            est.current_a, est.voltage_v * est.current_a, est.voltage_pred_v, est.innovation_v,
+            current, est.voltage_v * current, est.voltage_pred_v, est.innovation_v,
             est.innovation_std_v)
 
 
@@ -137,18 +145,19 @@ def soc_estimate_from_msg(msg: SocEstimateMsg) -> SocEstimate:
     """Core estimate from a `bhm_msgs/SocEstimate` (as the prognoser receives it)."""
     stamp = msg.header.stamp
     return soc_estimate_from_numbers(
-        stamp.sec, stamp.nanosec, msg.soc, msg.soc_std, msg.voltage_v, msg.discharge_current_a,
+        stamp.sec, stamp.nanosec, msg.soc, msg.soc_std, msg.voltage_v, msg.current_a,
         msg.voltage_pred_v, msg.innovation_v, msg.innovation_std_v, msg.status,
         msg.status_message, msg.state, msg.covariance)
 
 
 def soc_estimate_from_numbers(sec: int, nanosec: int, soc: float, soc_std: float,
-                              voltage_v: float, discharge_current_a: float,
+                              voltage_v: float, current_a: float,
                               voltage_pred_v: float, innovation_v: float,
                               innovation_std_v: float, status: int, status_message: str,
                               state: Any, covariance: Any) -> SocEstimate:
     """Core estimate from the fields of a `bhm_msgs/SocEstimate` (the prognoser's C intake
-    passes them so); ValueError if the covariance does not fit the state."""
+    passes them so; `current_a` in the message's sign); ValueError if the covariance does not
+    fit the state."""
     n = len(state)
     cov = np.asarray(covariance, dtype=float)
     if n == 0 or cov.size != n * n:
@@ -157,7 +166,7 @@ def soc_estimate_from_numbers(sec: int, nanosec: int, soc: float, soc_std: float
     return SocEstimate(
         t_s=stamp_s(sec, nanosec), soc=float(soc), soc_std=float(soc_std),
         state=np.asarray(state, dtype=float), covariance=cov.reshape(n, n),
-        voltage_v=float(voltage_v), current_a=float(discharge_current_a),
+        voltage_v=float(voltage_v), current_a=DISCHARGE_SIGN * float(current_a),
         voltage_pred_v=float(voltage_pred_v), innovation_v=float(innovation_v),
         innovation_std_v=float(innovation_std_v), status=int(status),
         status_message=str(status_message))
@@ -242,7 +251,6 @@ def eod_prediction_msg(pred: EodPrediction, *, frame_id: str, v_eod_v: float, so
     msg.header.frame_id = frame_id
     msg.method = pred.method
     msg.criterion = pred.criterion
-    msg.eod_stamp = s_to_time(pred.eod_mean_s)
     msg.eod_mean_s = pred.eod_mean_s
     msg.eod_median_s = pred.eod_median_s
     msg.eod_lower_s = pred.eod_lower_s

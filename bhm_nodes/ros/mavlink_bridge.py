@@ -280,7 +280,7 @@ class MavlinkBridgeNode(Node):
             level = HEALTH_LEVEL.get(state.power_supply_health, level)
         return mav.BatteryReport(
             battery_id=source.battery_id, soc=soc.soc, time_remaining_s=remaining,
-            voltage_v=soc.voltage_v, discharge_current_a=soc.discharge_current_a,
+            voltage_v=soc.voltage_v, discharge_current_a=conv.discharge_current_a(soc),
             temperature_c=temperature, cell_voltages_v=cells, warning_level=level,
             technology=technology)
 

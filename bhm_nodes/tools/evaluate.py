@@ -246,7 +246,8 @@ def main(argv: list[str] | None = None) -> int:
         for name in names:
             config = replace(base, tracker=replace(base.tracker, estimator=name))
             out_dir = args.output / name if args.compare else args.output
-            results[name] = run_one(recording, battery, config, out_dir, show_progress=args.progress)
+            results[name] = run_one(recording, battery, config, out_dir,
+                                    show_progress=args.progress)
     except (BatteryFileError, RecordingError, ValueError) as err:
         print(f'bhm-evaluate: {err}', file=sys.stderr)
         return 2

@@ -54,7 +54,7 @@ DEPTH = 50
 def soc_reading(msg: SocEstimate) -> SocReading:
     """The monitor's view of a `bhm/soc` message."""
     return SocReading(soc=float(msg.soc), soc_std=float(msg.soc_std),
-                      voltage_v=float(msg.voltage_v), current_a=float(msg.discharge_current_a),
+                      voltage_v=float(msg.voltage_v), current_a=conv.discharge_current_a(msg),
                       estimator=str(msg.estimator), status=int(msg.status),
                       status_message=str(msg.status_message), frame_id=str(msg.header.frame_id))
 

@@ -163,7 +163,7 @@ def test_once_waits_for_topics_discovered_a_scan_apart(probe: Probe,
 def test_bad_messages_never_stop_the_monitor(probe: Probe, ros_env: dict[str, str]) -> None:
     node = probe.node
     nan = math.nan
-    soc = SocEstimate(soc=nan, soc_std=nan, voltage_v=nan, discharge_current_a=math.inf,
+    soc = SocEstimate(soc=nan, soc_std=nan, voltage_v=nan, current_a=-math.inf,
                       status=9)                        # no stamp, no frame_id
     eod = EodPrediction(method='unscented', rul_mean_s=nan, rul_lower_s=-math.inf,
                         rul_upper_s=math.inf, horizon_reached=True, horizon_s=nan, warning=200)

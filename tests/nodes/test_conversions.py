@@ -48,11 +48,14 @@ def test_soc_estimate_message_round_trip() -> None:
                                 estimator='ekf', state_names=('soc', 'up_v'))
     assert msg.charge_ah == pytest.approx(0.62 * 6.0)
     assert msg.soc_lower == pytest.approx(0.60) and msg.soc_upper == pytest.approx(0.64)
-    assert msg.power_w == pytest.approx(420.0)
+    # Currents in BatteryState's sign (negative when discharging), the power with them.
+    assert msg.current_a == -20.0 and msg.power_w == pytest.approx(-420.0)
+    assert conv.discharge_current_a(msg) == 20.0
     assert list(msg.state_names) == ['soc', 'up_v']
     back = conv.soc_estimate_from_msg(msg)
     assert back.covariance == pytest.approx(est.covariance)
     assert back.current_a == 20.0 and back.status == STATUS_WARN
+    assert conv.soc_estimate_fields(est, 6.0)[7:9] == (msg.current_a, msg.power_w)
 
 
 def test_soc_estimate_with_inconsistent_covariance_is_refused() -> None:
@@ -93,5 +96,5 @@ def test_eod_prediction_message_with_an_unreached_bound() -> None:
                                   warning_message='low')
     assert msg.rul_mean_s == 300.0 and msg.rul_lower_s == 250.0
     assert math.isinf(msg.rul_upper_s) and msg.horizon_reached
-    assert conv.time_to_s(msg.eod_stamp) == 400.0
+    assert msg.eod_mean_s == 400.0 and not hasattr(msg, 'eod_stamp')   # the EOD, once
     assert math.isnan(msg.future_current_a)

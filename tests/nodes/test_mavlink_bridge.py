@@ -97,7 +97,8 @@ def test_what_is_sent_equals_the_estimator_and_prognoser_outputs(
     assert (sent.get_srcSystem(), sent.get_srcComponent()) == (1, 191)
     assert sent.id == 12
     assert sent.battery_remaining == round(100.0 * soc.soc)
-    assert sent.current_battery == round(100.0 * soc.discharge_current_a) == 1500
+    assert soc.current_a == pytest.approx(-15.0)   # bhm/soc has BatteryState's sign
+    assert sent.current_battery == round(-100.0 * soc.current_a) == 1500
     assert sent.voltages_ext == [0, 0, 0, 0]
     assert sent.temperature == 3125
     assert sent.type == mavlink2.MAV_BATTERY_TYPE_LIPO
@@ -112,8 +113,10 @@ def test_what_is_sent_equals_the_estimator_and_prognoser_outputs(
     assert [m for m in later if m.get_type() == 'HEARTBEAT']
 
 
-def soc_msg(t_s: float, soc: float, voltage_v: float, current_a: float) -> SocEstimate:
-    msg = SocEstimate(soc=soc, soc_std=0.01, voltage_v=voltage_v, discharge_current_a=current_a,
+def soc_msg(t_s: float, soc: float, voltage_v: float, discharge_current_a: float
+            ) -> SocEstimate:
+    msg = SocEstimate(soc=soc, soc_std=0.01, voltage_v=voltage_v,
+                      current_a=-discharge_current_a,
                       state_names=['soc', 'up_v'], state=[soc, 0.0], covariance=[1e-4, 0, 0, 1e-4])
     msg.header.stamp = conv.s_to_time(t_s)
     return msg

@@ -163,8 +163,8 @@ def test_the_estimate_loop_passes_the_fields_and_survives_a_bad_callback(node: N
         for k in range(3):
             msg = SocEstimate()
             msg.header.stamp.sec, msg.header.stamp.nanosec = 50 + k, 7
-            msg.soc, msg.soc_std, msg.voltage_v, msg.discharge_current_a = 0.8 - k / 10, 0.01, \
-                23.0, 12.0
+            msg.soc, msg.soc_std, msg.voltage_v, msg.current_a = 0.8 - k / 10, 0.01, \
+                23.0, -12.0
             msg.voltage_pred_v, msg.innovation_v, msg.innovation_std_v = 23.1, -0.1, 0.02
             msg.status, msg.status_message = 1, 'gap of 6.0 s'
             msg.state, msg.covariance = [0.8 - k / 10, 0.2], [1e-4, 0.0, 0.0, 2e-4]
@@ -173,7 +173,7 @@ def test_the_estimate_loop_passes_the_fields_and_survives_a_bad_callback(node: N
     finally:
         loop.close()
     assert loop.counts() == {'taken': 3, 'published': 0, 'errors': 1, 'fast': 0}
-    assert seen[0] == (50, 7, 0.8, 0.01, 23.0, 12.0, 23.1, -0.1, 0.02, 1, 'gap of 6.0 s',
+    assert seen[0] == (50, 7, 0.8, 0.01, 23.0, -12.0, 23.1, -0.1, 0.02, 1, 'gap of 6.0 s',
                        (0.8, 0.2), (1e-4, 0.0, 0.0, 2e-4))
     assert [f[0] for f in seen] == [50, 51, 52]
 

@@ -3,7 +3,8 @@
 #
 # header.stamp    stamp of the SocEstimate the prediction starts from (t_now)
 # header.frame_id the battery's id
-# All times are seconds on the clock of header.stamp; RUL = EOD - t_now.
+# All times are seconds (float64) on the clock of header.stamp; RUL = EOD - t_now. The EOD is
+# given once, in seconds: eod_mean_s is the stamp of the predicted end as a number.
 std_msgs/Header header
 
 uint8 WARNING_NONE = 0
@@ -13,7 +14,6 @@ uint8 WARNING_CRITICAL = 2     # RUL or SOC below its critical threshold
 string method                  # prediction method, e.g. soc_slope_ema, voltage_sim_mean_power
 string criterion               # what ends the discharge first at the mean: voltage, soc, or none
 
-builtin_interfaces/Time eod_stamp   # predicted EOD time (mean) as a stamp
 float64 eod_mean_s             # predicted EOD time, s (same clock as header.stamp)
 float64 eod_median_s
 float64 eod_lower_s            # lower bound of the EOD distribution, s

@@ -16,8 +16,8 @@ float64 charge_ah              # remaining charge, soc * capacity_ah, Ah
 float64 capacity_ah            # usable capacity of the battery (pack), Ah
 
 float64 voltage_v              # measured terminal voltage, V
-float64 discharge_current_a    # measured current, A, POSITIVE WHEN DISCHARGING (BatteryState is the opposite)
-float64 power_w                # voltage_v * discharge_current_a, W (positive when discharging)
+float64 current_a              # measured current, A, negative when discharging (as BatteryState.current)
+float64 power_w                # voltage_v * current_a, W: negative when discharging, as current_a
 float64 voltage_pred_v         # model terminal voltage at the estimated state and measured current, V
 float64 innovation_v           # measured minus predicted voltage before the update, V (0 for cc)
 float64 innovation_std_v       # standard deviation of the innovation, V (0 for cc)
