@@ -8,18 +8,17 @@ declarations the node declares them from.
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import re
 import sys
-from typing import Any, Callable, Protocol, Sequence, TextIO
-
-from tqdm import tqdm
+from typing import Any, Callable, NoReturn, Protocol, Sequence, TextIO
 
 PACKAGE = 'bhm_nodes'
 
 
 def package_version() -> str:
     """The installed package's version, else the one of package.xml (a source checkout)."""
+    import importlib.metadata   # not at import: a node starts without it
+
     try:
         return importlib.metadata.version(PACKAGE)
     except importlib.metadata.PackageNotFoundError:
@@ -47,13 +46,26 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return f'{text} (default: %(default)s)' if text else '(default: %(default)s)'
 
 
+class _Version(argparse.Action):
+    """`--version`: the version is looked up when asked for (a node starts without it)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 default: Any = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> NoReturn:
+        print(f'{parser.prog} {package_version()} ({PACKAGE})')
+        parser.exit()
+
+
 def make_parser(prog: str, description: str, *, epilog: str | None = None
                 ) -> argparse.ArgumentParser:
     """An argument parser with `--version` and the defaults shown in `--help`."""
     parser = argparse.ArgumentParser(prog=prog, description=description, epilog=epilog,
                                      formatter_class=HelpFormatter)
-    parser.add_argument('--version', action='version',
-                        version=f'%(prog)s {package_version()} ({PACKAGE})')
+    parser.add_argument('--version', action=_Version,
+                        help="show the package's version and exit")
     return parser
 
 
@@ -74,6 +86,8 @@ def progress_bar(*, enabled: bool, total: float | None, desc: str, unit: str,
                  stream: TextIO | None = None) -> Any:
     """A tqdm bar on stderr (`stream`), shown when `enabled` (not `--quiet`) and stderr is a
     terminal; it never writes to stdout, which users and tests parse. A context manager."""
+    from tqdm import tqdm
+
     out = sys.stderr if stream is None else stream
     shown = enabled and out.isatty()
     return tqdm(total=total, desc=desc, unit=unit, file=out, disable=not shown, leave=False,
