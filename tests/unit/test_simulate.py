@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib.util
+import io
 import os
 from pathlib import Path
 import subprocess
@@ -255,15 +256,31 @@ legs:
 """
 
 
+class _Terminal(io.StringIO):
+    """A stderr that says it is a terminal (progress bars are drawn only on one)."""
+
+    def isatty(self) -> bool:
+        return True
+
+
 @needs_pybamm
-def test_pybamm_pack_to_the_cut_off(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """One short run (a few seconds): scaling to 2S3P, the cut at the first crossing, the SOC."""
+def test_pybamm_pack_to_the_cut_off(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """One short run (a few seconds): scaling to 2S3P, the cut at the first crossing, the SOC;
+    the PyBaMM solve's progress per leg on (a terminal's) stderr, never on stdout."""
+    from bhm_nodes.tools import cli, simulate as tool
+
+    terminal = _Terminal()
+    monkeypatch.setattr(tool, 'progress_bar',
+                        lambda **kw: cli.progress_bar(**kw, stream=terminal))
     plan = write(tmp_path / 'plan.yaml', PYBAMM_PLAN)
     code, out, err = run(capsys, '--flight-plan', plan, '--truth', 'pybamm', '--series', 2,
                          '--parallel', 3, '--initial-soc', 0.12, '--rate-hz', 2, '--output',
                          tmp_path / 'bag', '--thermal-h', 10.0, '--max-duration-s', 400,
                          '--v-eod', 5.2, '--after-eod-s', 1.0)
     assert code == 0, err
+    drawn = terminal.getvalue()
+    assert 'PyBaMM' in drawn and '3/3' in drawn and 'leg/s' not in out and '\r' not in out
     rec = read_recording(tmp_path / 'bag')
     assert rec.soc_true is not None
     assert 'PyBaMM Ecker2015' in out and 'peak' in out and '2S3P' in out
