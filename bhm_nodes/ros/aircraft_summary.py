@@ -17,7 +17,7 @@ from bhm_nodes.core.aircraft import AircraftSummary, BatteryPrediction
 from bhm_nodes.core.tracker import STATUS_ERROR, STATUS_OK, STATUS_WARN
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, Param, Throttle,
-                                  declare, run_node)
+                                  declare, node_arguments, run_node)
 
 PARAMS = (
     Param('batteries', ['/b1'], 'namespaces of the batteries, e.g. [/b1, /b2]'),
@@ -78,7 +78,6 @@ class AircraftSummaryNode(Node):
             out.eod_mean_s = out.eod_median_s = status.t_s + status.rul_mean_s
             out.eod_lower_s = status.t_s + status.rul_lower_s
             out.eod_upper_s = status.t_s + status.rul_upper_s
-            out.eod_stamp = conv.s_to_time(out.eod_mean_s)
             out.bounds_probability = msg.bounds_probability
             out.horizon_reached = math.isfinite(status.rul_mean_s)
             out.warning = status.warning
@@ -117,7 +116,8 @@ class AircraftSummaryNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `aircraft_summary`."""
-    return run_node('aircraft_summary', AircraftSummaryNode, args)
+    return run_node('aircraft_summary', AircraftSummaryNode,
+                    node_arguments('aircraft_summary', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':

@@ -40,7 +40,7 @@ from bhm_nodes.mavlink import battery_fields as mav
 from bhm_nodes.mavlink.link import Link, LinkError
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (INTERNAL_QOS, ConfigError, Param, SinceLastReport, Throttle,
-                                  declare, run_node)
+                                  declare, node_arguments, run_node)
 
 STATISTICS = ('lower', 'median', 'mean', 'upper')
 MSG_BATTERY_STATUS = 147
@@ -280,7 +280,7 @@ class MavlinkBridgeNode(Node):
             level = HEALTH_LEVEL.get(state.power_supply_health, level)
         return mav.BatteryReport(
             battery_id=source.battery_id, soc=soc.soc, time_remaining_s=remaining,
-            voltage_v=soc.voltage_v, discharge_current_a=soc.discharge_current_a,
+            voltage_v=soc.voltage_v, discharge_current_a=conv.discharge_current_a(soc),
             temperature_c=temperature, cell_voltages_v=cells, warning_level=level,
             technology=technology)
 
@@ -395,7 +395,8 @@ class MavlinkBridgeNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `mavlink_bridge`."""
-    return run_node('mavlink_bridge', MavlinkBridgeNode, args)
+    return run_node('mavlink_bridge', MavlinkBridgeNode,
+                    node_arguments('mavlink_bridge', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':
