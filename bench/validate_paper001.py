@@ -49,7 +49,7 @@ from bhm_nodes.core.flight_plan import FlightPlan, load_flight_plan
 from bhm_nodes.models import Rc2Model, simulate
 from bhm_nodes.prognosis import PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
-from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
+from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate
 from bhm_nodes.recordings.recording import read_recording
 from bhm_nodes.sim.truth import TruthCell, simulate_power, truth_ocv
 
@@ -156,18 +156,22 @@ def simulate_truth(kind: str, battery: Battery, power_w: FloatArray) -> Truth:
                  np.asarray(truth_model.soc(res.states[:-1])))
 
 
-def sensor_csv(truth: Truth, path: Path, rng: np.random.Generator) -> None:
+def sensor_csv(truth: Truth, path: Path, rng: np.random.Generator, *,
+               voltage_noise_v: float = VOLTAGE_NOISE_V, current_noise_a: float = CURRENT_NOISE_A,
+               current_bias_a: float = 0.0, current_gain: float = 1.0) -> None:
     """Write the 10 Hz measurement of `truth` with noise as a CSV recording with soc_true.
 
     Each sample is taken at the end of a sensor period: the voltage at that instant, the
-    current averaged over the period (a sensor's anti-alias filter).
+    current averaged over the period (a sensor's anti-alias filter), read by a sensor with
+    `current_gain` and `current_bias_a` (discharge positive: above 1 and 0 it reads more
+    discharge than flows).
     """
     step = int(round(SENSOR_DT_S / SIM_DT_S))
     n = len(truth.t_s) // step
     idx = np.arange(n) * step + step - 1
     current = truth.current_a[:n * step].reshape(n, step).mean(axis=1)
-    voltage = truth.voltage_v[idx] + rng.normal(0.0, VOLTAGE_NOISE_V, n)
-    current = current + rng.normal(0.0, CURRENT_NOISE_A, n)
+    voltage = truth.voltage_v[idx] + rng.normal(0.0, voltage_noise_v, n)
+    current = current_gain * current + current_bias_a + rng.normal(0.0, current_noise_a, n)
     with path.open('w', newline='', encoding='utf-8') as handle:
         out = csv.writer(handle)
         out.writerow(['time_s', 'voltage_v', 'current_a', 'soc_true'])
@@ -176,16 +180,25 @@ def sensor_csv(truth: Truth, path: Path, rng: np.random.Generator) -> None:
                           f'{truth.soc[idx[k]]:.6f}'])
 
 
+def evaluations(path: Path, battery: Battery, estimators: tuple[str, ...] = ESTIMATORS, *,
+                initial_soc: float = ESTIMATOR_SOC0,
+                prognoser: PrognoserConfig | None = None) -> dict[str, Evaluation]:
+    """`evaluate` (what `bhm-evaluate` runs) on the recording at `path`, per estimator, started
+    at `initial_soc`; `prognoser` None: `soc_slope_ema` every 10 s."""
+    recording = read_recording(path)
+    if prognoser is None:
+        prognoser = PrognoserConfig(methods=('soc_slope_ema',), period_s=10.0)
+    return {name: evaluate(recording, battery, EvaluationConfig(
+        tracker=TrackerConfig(estimator=name, initial_soc=initial_soc), prognoser=prognoser))
+        for name in estimators}
+
+
 def run_estimators(path: Path, battery: Battery,
                    estimators: tuple[str, ...] = ESTIMATORS) -> dict[str, tuple[float, ...]]:
     """Per estimator: (end SOC, MAX, RMSE, true end SOC), fractions, as `bhm-evaluate` gives."""
-    recording = read_recording(path)
     rows = {}
-    for name in estimators:
-        config = EvaluationConfig(
-            tracker=TrackerConfig(estimator=name, initial_soc=ESTIMATOR_SOC0),
-            prognoser=PrognoserConfig(methods=('soc_slope_ema',), period_s=10.0))
-        m = evaluate(recording, battery, config).metrics
+    for name, result in evaluations(path, battery, estimators).items():
+        m = result.metrics
         rows[name] = (m['soc_final'], m['soc_max_abs_error'], m['soc_rmse'], m['soc_true_final'])
     return rows
 
