@@ -7,8 +7,10 @@ product's pieces:
 
     flight plan (config/missions/paper001_*.yaml) -> power per fine step -> truth simulation
     (power solved for the current at every step) -> sensor samples with noise -> CSV recording
-    with soc_true -> `bhm_nodes.evaluation.offline.evaluate` (what `bhm-evaluate --compare cc,ekf,ukf
-    --initial-soc 1.0` runs) for each estimator.
+    with soc_true -> `bhm_nodes.evaluation.offline.evaluate` (what
+    `bhm-evaluate --compare cc,ekf,ukf --initial-soc 1.0` runs) for each estimator.
+
+The EOD comparison of the paper (Tables 7-9) is bench/validate_paper001_eod.py, on these pieces.
 
 Truths (the estimator always runs config/battery_paper001_uav.yaml):
 - `same`: the battery file's own 2RC model (the paper's identical-model case);

@@ -1,4 +1,5 @@
-"""Paper 001's EOD comparison (Tables 7-9) on its two missions (not a unit test): docs/validation.md.
+"""Paper 001's EOD comparison (Tables 7-9) on its two missions (not a unit test):
+docs/validation.md.
 
 Paper 001 (section 3.2) predicts the end of discharge, the SOC floor of 20 %, by extrapolating
 each estimator's SOC along its recent slope, smoothed by an exponential moving average (its
