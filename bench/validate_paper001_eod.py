@@ -44,9 +44,11 @@ from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.evaluation.offline import Evaluation, point_eod_s
 from bhm_nodes.prognosis import PrognoserConfig
+from bhm_nodes.sim.truth import simulate_power
 
 from validate_paper001 import (BATTERY_FILE, ESTIMATORS, MISSIONS, SIM_DT_S, TRUTH_SOC0, TRUTHS,
-                               Truth, evaluations, mission_power, sensor_csv, simulate_truth)
+                               Truth, evaluations, mission_power, rich_cell, sensor_csv,
+                               simulate_truth)
 
 # The power scale that gives the paper's mean current (the mission files' assumptions).
 PAPER_POWER_SCALE = {'delivery': 1.15, 'facade': 1.10}
@@ -75,13 +77,21 @@ def flown_on_eod_s(kind: str, battery: Battery, power_w: np.ndarray, truth: Trut
 
     The plan is flown on for the time the last current would take to the floor, plus 10 s: the
     current grows as the voltage falls, so the floor comes sooner (and well below the floor
-    the power can no longer be delivered).
+    the power can no longer be delivered). The richer truth is the mission's own cell (sized by
+    the identical model's mean current over the mission, not over the longer flight).
     """
     need_s = (truth.soc[-1] - soc_floor) * 3600.0 * battery.capacity_ah / truth.current_a[-1]
     extra = np.full(int(round((max(need_s, 0.0) + 10.0) / SIM_DT_S)), power_w[-1])
-    longer = simulate_truth(kind, battery, np.concatenate([power_w, extra]))
-    below = np.flatnonzero(longer.soc <= soc_floor)
-    return float(longer.t_s[below[0]]) if below.size else math.inf
+    longer = np.concatenate([power_w, extra])
+    if kind == 'rich':
+        mission_mean_a = float(np.mean(simulate_truth('same', battery, power_w).current_a))
+        out = simulate_power(rich_cell(battery, mission_mean_a), longer, SIM_DT_S)
+        t_s, soc = out['t_s'], out['soc']
+    else:
+        flown = simulate_truth(kind, battery, longer)
+        t_s, soc = flown.t_s, flown.soc
+    below = np.flatnonzero(soc <= soc_floor)
+    return float(t_s[below[0]]) if below.size else math.inf
 
 
 def predicted_eod_s(result: Evaluation, at_s: float) -> float:
