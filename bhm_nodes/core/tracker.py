@@ -1,6 +1,7 @@
 """SOC tracking of one battery from a stream of samples: the one code path of node and tools.
 
-`SocTracker.update(sample)` checks the sample (finite, time moving forward, voltage plausible),
+`SocTracker.update(sample)` checks the sample (finite, time moving forward and not jumping
+ahead, voltage and current within what the battery can give),
 initializes the estimator from the first good voltage when no initial SOC is given, forms the
 step's current (the mean of the two samples bounding it), steps the estimator, and returns an
 `SocEstimate` or the reason the sample was skipped. The ROS node and the offline evaluator both
@@ -72,7 +73,10 @@ SKIP_NON_FINITE = 'non-finite'
 SKIP_IMPLAUSIBLE = 'implausible voltage'
 SKIP_DUPLICATE = 'duplicate stamp'
 SKIP_BACKWARDS = 'stamp going backwards'
-SKIP_KINDS = (SKIP_NON_FINITE, SKIP_IMPLAUSIBLE, SKIP_DUPLICATE, SKIP_BACKWARDS)
+SKIP_CURRENT = 'implausible current'
+SKIP_JUMP = 'stamp jumping ahead'
+SKIP_KINDS = (SKIP_NON_FINITE, SKIP_IMPLAUSIBLE, SKIP_DUPLICATE, SKIP_BACKWARDS, SKIP_CURRENT,
+              SKIP_JUMP)
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,18 @@ class TrackerConfig:
     re-initialized from the voltage and the estimate says so.
     `hypothesis_window_s`: when the first sample is under load (no `initial_soc`), the rested
     and the settled-polarization starts are both filtered this long and the likelier is kept.
+    `max_c_rate`: a current above this many times the capacity (A per Ah) is refused as a
+    sensor fault or a wrong unit (200 C is far above the bursts of any LiPo pack).
+    `max_jump_s`: a stamp further ahead of the last one than this is refused as a wrong clock,
+    unless `reanchor_samples` samples in a row follow it steadily (each less than `max_gap_s`
+    after the one before): the clock has then really moved (a long drop-out, a restarted
+    sensor) and the tracker restarts from the voltage at the new stamps. A run of stamps going
+    backwards re-anchors the same way.
+    `relax_s`: after a gap longer than this the battery may have rested or worked at any load:
+    the estimator restarts from the voltage, as at the first sample, instead of propagating
+    over the gap. Over a shorter gap it propagates at the mean of the two currents bounding it,
+    its SOC variance grown by the charge that an unknown current of the size of those could
+    have moved over the gap.
     """
 
     estimator: str = 'ekf'
@@ -106,6 +122,10 @@ class TrackerConfig:
     divergence_nis: float = 25.0
     divergence_tau_s: float = 10.0
     hypothesis_window_s: float = 60.0
+    max_c_rate: float = 200.0
+    max_jump_s: float = 600.0
+    reanchor_samples: int = 5
+    relax_s: float = 300.0
 
     def __post_init__(self) -> None:
         if self.initial_soc is not None and not 0.0 <= self.initial_soc <= 1.0:
@@ -116,6 +136,17 @@ class TrackerConfig:
             raise ValueError(msg)
         if not self.hypothesis_window_s >= 0:
             msg = f'hypothesis_window_s must be >= 0, got {self.hypothesis_window_s}'
+            raise ValueError(msg)
+        for name in ('max_c_rate', 'max_jump_s', 'relax_s'):
+            if not getattr(self, name) > 0:
+                msg = f'{name} must be > 0, got {getattr(self, name)}'
+                raise ValueError(msg)
+        if self.max_jump_s < self.max_gap_s:
+            msg = (f'max_jump_s ({self.max_jump_s}) must be at least max_gap_s '
+                   f'({self.max_gap_s})')
+            raise ValueError(msg)
+        if not self.reanchor_samples >= 1:
+            msg = f'reanchor_samples must be >= 1, got {self.reanchor_samples}'
             raise ValueError(msg)
         if not (self.divergence_nis > 1 and self.divergence_tau_s > 0):
             msg = (f'need divergence_nis > 1 and divergence_tau_s > 0, got '
@@ -179,6 +210,10 @@ class SocTracker:
         # Voltages beyond these cannot come from this battery: wrong unit or a broken sensor.
         self._v_low = 0.5 * battery.v_eod_v
         self._v_high = 1.25 * battery.v_max_v
+        self._i_max = config.max_c_rate * battery.capacity_ah
+        # A run of refused stamps that may be a new clock: (the last accepted stamp it follows,
+        # its last stamp, its length).
+        self._run = (math.nan, math.nan, 0)
         self._kernel_spec = self._spec()
         # The C step of the ordinary sample, None where it does not apply or is not built.
         self.core = self._fast_core() if fast else None
@@ -189,8 +224,8 @@ class SocTracker:
         cfg = self.config
         fs = filter_kernels.filter_spec(est.tuning, est.model.capacity_ah)
         return np.array([1.0 if est.name == 'ekf' else 0.0, self._v_low, self._v_high,
-                         cfg.max_gap_s, cfg.divergence_tau_s, cfg.divergence_nis,
-                         float(est.model.n_states), *fs], dtype=float)
+                         cfg.max_gap_s, cfg.divergence_tau_s, cfg.divergence_nis, self._i_max,
+                         cfg.max_jump_s, float(est.model.n_states), *fs], dtype=float)
 
     def _fast_core(self) -> Any:
         if FastTracker is None or self._estimator.name not in ('ekf', 'cc'):
@@ -251,10 +286,19 @@ class SocTracker:
                 f'voltage {sample.voltage_v:.3f} V outside the plausible range '
                 f'{self._v_low:.1f}..{self._v_high:.1f} V of battery '
                 f'{self.battery.name!r} (wrong unit or sensor fault?)')
-        assert self._last is not None
+        if code == tracker_kernel.IMPLAUSIBLE_CURRENT:
+            return SKIP_CURRENT, (
+                f'current {sample.current_a:.6g} A beyond the plausible +-{self._i_max:.0f} A '
+                f'({self.config.max_c_rate:g} C) of battery {self.battery.name!r} (wrong unit '
+                'or sensor fault?)')
+        last_t = float(state[1])
+        if code == tracker_kernel.JUMP_AHEAD:
+            return SKIP_JUMP, (f'time stamp jumping ahead: {sample.t_s:.6f} s, '
+                               f'{sample.t_s - last_t:.6g} s after {last_t:.6f} s (more than '
+                               f'max_jump_s {self.config.max_jump_s:g} s)')
         kind, what = ((SKIP_DUPLICATE, 'duplicate') if code == tracker_kernel.DUPLICATE
                       else (SKIP_BACKWARDS, 'going backwards'))
-        return kind, f'time stamp {what}: {sample.t_s:.6f} s after {self._last.t_s:.6f} s'
+        return kind, f'time stamp {what}: {sample.t_s:.6f} s after {last_t:.6f} s'
 
     def update(self, sample: Sample) -> SocEstimate | Skipped:
         """Process one sample; return the new estimate or why the sample was skipped."""
@@ -292,7 +336,12 @@ class SocTracker:
         state = self._state()
         kind, reason = self._check(sample, state)
         if kind:
+            if kind in (SKIP_JUMP, SKIP_BACKWARDS) and self._clock_moved(sample):
+                return self._reinitialize(sample, 0.0, (
+                    f'time stamps moved to {sample.t_s:.3f} s from {state[1]:.3f} s for '
+                    f'{self.config.reanchor_samples} samples in a row: the clock re-anchored'))
             return Skipped(sample.t_s, reason, kind)
+        self._run = (math.nan, math.nan, 0)
         model = self.model
         est = self._estimator
         if self._last is None:
@@ -304,8 +353,16 @@ class SocTracker:
             else:
                 x0 = model.initial_state(self.config.initial_soc)
             return self._initialize(sample, x0, STATUS_OK, '')
-        dt, current, self._mean_current = tracker_kernel.begin(
+        dt, current, mean_current = tracker_kernel.begin(
             state, float(sample.t_s), float(sample.current_a))
+        if dt > self.config.relax_s:
+            return self._reinitialize(sample, 0.0, (
+                f'gap of {dt:.1f} s in the measurements (longer than relax_s '
+                f'{self.config.relax_s:g} s)'))
+        self._mean_current = mean_current
+        if dt > self.config.max_gap_s:
+            self._inflate_for_gap(dt, max(abs(sample.current_a), abs(state[3]),
+                                          abs(state[4])))
         result = est.step(dt, current, sample.voltage_v, sample.current_a)
         if self._rival is not None:
             result = self._weigh_hypotheses(sample, dt, current, result)
@@ -318,18 +375,56 @@ class SocTracker:
         if flags & tracker_kernel.GAP:
             status, message = STATUS_WARN, f'gap of {dt:.1f} s in the measurements'
         if flags & tracker_kernel.DIVERGED:
-            self.reinitializations += 1
-            self._rival = None
-            x = state_from_voltage(model, sample.voltage_v, sample.current_a,
-                                   settled_current_a=self._mean_current)
-            soc0 = float(model.soc(x))
-            return self._initialize(
-                sample, x, STATUS_WARN,
-                f'filter diverged (innovation {self._nis:.0f}x its expected size): '
-                f're-initialized from the voltage at SOC {soc0:.3f} '
-                f'({self.reinitializations} so far)')
+            return self._reinitialize(sample, self._mean_current, (
+                f'filter diverged (innovation {self._nis:.0f}x its expected size)'))
         return self._estimate(sample, result.voltage_pred_v, result.innovation_v,
                               result.innovation_std_v, status, message)
+
+    def _reinitialize(self, sample: Sample, settled_current_a: float,
+                      why: str) -> SocEstimate:
+        """Restart the estimator from the voltage of `sample` (WARN, saying `why`).
+
+        After a divergence the polarization is taken as settled under `settled_current_a`, the
+        recent mean current. After a long gap or a new clock (`settled_current_a` 0) nothing is
+        known of the load in between: as at the first sample, the rested start is followed and,
+        under load, weighed against the settled one.
+        """
+        self.reinitializations += 1
+        self._rival = None
+        self._run = (math.nan, math.nan, 0)
+        self._mean_current = sample.current_a if settled_current_a == 0.0 else self._mean_current
+        x = state_from_voltage(self.model, sample.voltage_v, sample.current_a,
+                               settled_current_a=settled_current_a)
+        if settled_current_a == 0.0:
+            self._start_in_flight_hypothesis(sample)
+        soc0 = float(self.model.soc(x))
+        return self._initialize(sample, x, STATUS_WARN, (
+            f'{why}: re-initialized from the voltage at SOC {soc0:.3f} '
+            f'({self.reinitializations} so far)'))
+
+    def _clock_moved(self, sample: Sample) -> bool:
+        """Count `sample`, refused for its stamp, in a run of steady stamps; True when the run
+        is long enough to take as the new clock (see `TrackerConfig.max_jump_s`)."""
+        if self._last is None:
+            return False
+        anchor, last_t, count = self._run
+        step = sample.t_s - last_t
+        steady = anchor == self._last.t_s and 0.0 < step <= self.config.max_gap_s
+        count = count + 1 if steady else 1
+        self._run = (self._last.t_s, sample.t_s, count)
+        return count >= self.config.reanchor_samples
+
+    def _inflate_for_gap(self, dt_s: float, current_scale_a: float) -> None:
+        """Grow the SOC variance by `(current_scale_a dt / Q)^2`: what the current over a gap
+        of `dt_s` may have moved beyond the mean of the samples bounding it (the process noise
+        of the step counts the current sensor's noise only)."""
+        est = self._estimator
+        g = np.asarray(self.model.soc_gradient(est.x), dtype=float)
+        gg = float(g @ g)
+        if not gg > 0.0:
+            return
+        sigma = current_scale_a * dt_s / (self.battery.capacity_ah * 3600.0)
+        est.p = est.p + np.outer(g, g) * (sigma * sigma / (gg * gg))
 
     def _start_in_flight_hypothesis(self, sample: Sample) -> None:
         """Under load at the first sample, also try the polarization settled under that load.

@@ -12,7 +12,8 @@ vector `st` and a spec vector `spec` (float64):
           [7:7+n] state x, [7+n:7+n+n*n] covariance P (row-major)
     spec: [0] filter (1 EKF, 0 Coulomb counting), [1] lowest and [2] highest plausible voltage,
           [3] max gap (s), [4] divergence time constant (s), [5] divergence NIS limit,
-          [6] n, [7:] the filter's constants (`filter_kernels.filter_spec`)
+          [6] highest plausible |current| (A), [7] longest plausible step ahead (s),
+          [8] n, [9:] the filter's constants (`filter_kernels.filter_spec`)
     out:  [0] soc, [1] soc std, [2] predicted voltage, [3] innovation, [4] its std,
           [5:5+n] x, [5+n:5+n+n*n] P
 
@@ -30,12 +31,12 @@ import numpy as np
 from bhm_nodes.core import filter_kernels
 from bhm_nodes.models import kernels
 
-OK, NON_FINITE, IMPLAUSIBLE, DUPLICATE, BACKWARDS = 0, 1, 2, 3, 4
+OK, NON_FINITE, IMPLAUSIBLE, DUPLICATE, BACKWARDS, IMPLAUSIBLE_CURRENT, JUMP_AHEAD = range(7)
 # What `finish` and `ordinary` found (bits): a gap longer than the limit, a diverged filter, a
 # non-finite result, an SOC outside the caller's band.
 GAP, DIVERGED, NOT_FINITE_RESULT, OUT_OF_BAND = 1, 2, 4, 8
 STATE_HEADER = 7
-SPEC_HEADER = 7
+SPEC_HEADER = 9
 OUT_HEADER = 5
 MEAN_CURRENT_TAU_S = 30.0
 
@@ -44,13 +45,20 @@ _JIT = dict(cache=True, nogil=True, error_model='numpy')
 
 @numba.njit(**_JIT)
 def check(spec, st, t, v, i):
-    """Why the sample `(t, v, i)` cannot be used (a code above), or OK."""
+    """Why the sample `(t, v, i)` cannot be used (a code above), or OK: the values finite, the
+    voltage and the current within what the battery can give, the stamp after the last one and
+    not further ahead of it than a sensor drop-out can be (a stamp from a wrong clock)."""
     if not (math.isfinite(t) and math.isfinite(v) and math.isfinite(i)):
         return NON_FINITE
     if not (spec[1] <= v <= spec[2]):
         return IMPLAUSIBLE
-    if st[0] != 0.0 and t <= st[1]:
-        return DUPLICATE if t == st[1] else BACKWARDS
+    if not abs(i) <= spec[6]:
+        return IMPLAUSIBLE_CURRENT
+    if st[0] != 0.0:
+        if t <= st[1]:
+            return DUPLICATE if t == st[1] else BACKWARDS
+        if t - st[1] > spec[7]:
+            return JUMP_AHEAD
     return OK
 
 
@@ -90,7 +98,7 @@ def ordinary(p, spec, st, t, v, i, soc_lo, soc_hi, out):
     """
     if st[0] == 0.0 or check(spec, st, t, v, i) != OK:
         return 0
-    n = int(spec[6])
+    n = int(spec[8])
     dt, current, mean_current = begin(st, t, i)
     if dt > spec[3]:
         return 0

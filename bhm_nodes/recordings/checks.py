@@ -1,0 +1,249 @@
+"""Checks of a recording's order, units and current sign, before a tool runs on it.
+
+The tracker refuses a bad sample; these catch what every sample of a recording gets wrong the
+same way, which no single sample shows: a file in reverse order, time stamps in milliseconds,
+a current in mA or a voltage in mV (judged against the battery's ranges), the voltage and
+current columns swapped, and a current whose sign contradicts the voltage. For the sign: under
+load the voltage falls when the discharge current rises (the ohmic drop), so the slope of the
+voltage steps against the current steps is negative with the discharge positive; a clearly
+positive slope, or a charging current while the voltage falls, means the sign is flipped.
+
+`check_samples` judges arrays and returns an `InputProblem` (one line naming the fix) or None;
+`check_recording` raises it as a `RecordingError`, which the tools report with exit code 2;
+`InputWatch` judges a live stream window by window, for the estimator node. See
+docs/testing.md, Input checks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from bhm_nodes.recordings.recording import RecordingError
+
+# The highest plausible current, in C (as TrackerConfig.max_c_rate).
+MAX_C_RATE = 200.0
+# A recording that moves more charge than this many capacities has its time or current wrong.
+MAX_CAPACITIES = 3.0
+# Voltage and current steps: enough of them, and correlated clearly enough, to judge the sign.
+MIN_STEPS = 20
+MIN_CORRELATION = 0.3
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """What a battery can give: plausible pack voltage (V), its working window (V), the
+    highest plausible current (A) and the capacity (Ah). Any of them may be unknown (None)."""
+
+    voltage_range_v: tuple[float, float] | None = None
+    window_v: tuple[float, float] | None = None
+    max_current_a: float | None = None
+    capacity_ah: float | None = None
+
+    @classmethod
+    def of_battery(cls, battery: Any, *, max_c_rate: float = MAX_C_RATE) -> InputLimits:
+        """The limits of a `Battery` (the voltage range is the tracker's)."""
+        return cls.of_pack(v_eod_v=battery.v_eod_v, v_max_v=battery.v_max_v,
+                           capacity_ah=battery.capacity_ah, max_c_rate=max_c_rate)
+
+    @classmethod
+    def of_pack(cls, *, v_eod_v: float | None = None, v_max_v: float | None = None,
+                capacity_ah: float | None = None,
+                max_c_rate: float = MAX_C_RATE) -> InputLimits:
+        """The limits of a pack known by its cut-off and full voltage and its capacity."""
+        known_v = v_eod_v is not None and v_max_v is not None
+        return cls(voltage_range_v=(0.5 * v_eod_v, 1.25 * v_max_v) if known_v else None,
+                   window_v=(0.95 * v_eod_v, 1.02 * v_max_v) if known_v else None,
+                   max_current_a=None if capacity_ah is None else max_c_rate * capacity_ah,
+                   capacity_ah=capacity_ah)
+
+
+@dataclass(frozen=True)
+class InputProblem:
+    """What is wrong with a whole recording (`kind`) and, in one line, how to fix it."""
+
+    kind: str
+    message: str
+
+
+def check_samples(time_s: ArrayLike, voltage_v: ArrayLike, current_a: ArrayLike,
+                  limits: InputLimits = InputLimits(), *, sign_option: str = '--current-sign',
+                  current_sign: str = 'discharge-positive',
+                  max_step_s: float | None = None) -> InputProblem | None:
+    """The first problem of the samples (time s, voltage V, current A discharge positive), or
+    None. `sign_option` and `current_sign` name the option that flips the sign and its value
+    now; `max_step_s`, when given, is the longest median step between stamps in seconds."""
+    t = np.asarray(time_s, dtype=float)
+    v = np.asarray(voltage_v, dtype=float)
+    i = np.asarray(current_a, dtype=float)
+    good = np.isfinite(t) & np.isfinite(v) & np.isfinite(i)
+    t, v, i = t[good], v[good], i[good]
+    if t.size < 3:
+        return None
+    dt = np.diff(t)
+    if np.mean(dt < 0.0) > 0.5:
+        return InputProblem('order', (
+            f'time stamps run backwards in {np.mean(dt < 0.0):.0%} of the steps: the file is '
+            'in reverse order; sort it by time'))
+    for problem in (_voltage_problem(v, i, limits), _current_problem(i, limits),
+                    _time_problem(t, i, limits, max_step_s),
+                    _sign_problem(t, v, i, sign_option, current_sign)):
+        if problem is not None:
+            return problem
+    return None
+
+
+def check_recording(recording: Any, limits: InputLimits = InputLimits(), *,
+                    sign_option: str = '--current-sign',
+                    current_sign: str = 'discharge-positive') -> None:
+    """Raise `RecordingError` (one line naming the fix) if `check_samples` finds a problem in a
+    `Recording` (or anything with `time_s`, `voltage_v`, `current_a`)."""
+    problem = check_samples(recording.time_s, recording.voltage_v, recording.current_a, limits,
+                            sign_option=sign_option, current_sign=current_sign)
+    if problem is not None:
+        source = getattr(recording, 'source', '')
+        raise RecordingError(f'{source}: {problem.message}' if source else problem.message)
+
+
+def _unit_factor(values: np.ndarray, low: float, high: float) -> float | None:
+    """The power of 1000 (1e-3 or 1e3) that brings the median of `values` into [low, high]."""
+    median = float(np.median(values))
+    for factor in (1e-3, 1e3):
+        if low <= median * factor <= high:
+            return factor
+    return None
+
+
+def _voltage_problem(v: np.ndarray, i: np.ndarray, limits: InputLimits) -> InputProblem | None:
+    if limits.voltage_range_v is None or limits.window_v is None:
+        return None
+    low, high = limits.voltage_range_v
+    if np.mean((v >= low) & (v <= high)) >= 0.5:
+        return None
+    w_low, w_high = limits.window_v
+    if np.mean((i >= w_low) & (i <= w_high)) >= 0.9:
+        return InputProblem('swapped', (
+            'the voltage and current columns look swapped: the current stays within the '
+            f"pack's {w_low:.1f}..{w_high:.1f} V, the voltage does not; swap them"))
+    factor = _unit_factor(v, low, high)
+    median = float(np.median(v))
+    if factor is not None:
+        unit = 'mV' if factor < 1.0 else 'kV'
+        return InputProblem('voltage unit', (
+            f'voltage median {median:.6g} V is {1 / factor:g}x the battery\'s {low:.1f}..'
+            f'{high:.1f} V: the voltage is in {unit}; convert it to V'))
+    return InputProblem('voltage range', (
+        f'voltage median {median:.6g} V outside the battery\'s plausible {low:.1f}..{high:.1f} '
+        'V: wrong --battery (series cells) or a wrong unit?'))
+
+
+def _current_problem(i: np.ndarray, limits: InputLimits) -> InputProblem | None:
+    if limits.max_current_a is None:
+        return None
+    high = float(np.percentile(np.abs(i), 90))
+    if high <= limits.max_current_a:
+        return None
+    if high * 1e-3 <= limits.max_current_a:
+        return InputProblem('current unit', (
+            f'current reaches {high:.6g} A, beyond the battery\'s plausible '
+            f'{limits.max_current_a:.0f} A, and 1000x less is a normal load: the current is in '
+            'mA; convert it to A'))
+    return InputProblem('current range', (
+        f'current reaches {high:.6g} A, far beyond the plausible {limits.max_current_a:.0f} A of '
+        'the battery: wrong column, unit or --battery?'))
+
+
+def _time_problem(t: np.ndarray, i: np.ndarray, limits: InputLimits,
+                  max_step_s: float | None) -> InputProblem | None:
+    dt = np.diff(t)
+    if max_step_s is not None:
+        step = float(np.median(dt))
+        if step > max_step_s:
+            return InputProblem('time unit', (
+                f'the median step between time stamps is {step:.6g} s, longer than the '
+                f'{max_step_s:g} s a gap is: are the stamps in ms?'))
+    if limits.capacity_ah is None:
+        return None
+    charge_ah = np.concatenate(([0.0], np.cumsum(0.5 * (i[1:] + i[:-1]) * dt))) / 3600.0
+    moved = float(np.max(charge_ah) - np.min(charge_ah))
+    if moved <= MAX_CAPACITIES * limits.capacity_ah:
+        return None
+    return InputProblem('time unit', (
+        f'the recording moves {moved:.6g} Ah through a {limits.capacity_ah:g} Ah battery '
+        f'(over {t[-1] - t[0]:.6g} s): the time stamps are in ms or another unit; convert '
+        'them to s'))
+
+
+def _sign_problem(t: np.ndarray, v: np.ndarray, i: np.ndarray, sign_option: str,
+                  current_sign: str) -> InputProblem | None:
+    other = ('discharge-negative' if current_sign == 'discharge-positive'
+             else 'discharge-positive')
+    fix = f'{sign_option} {other}'
+    dt = np.diff(t)
+    dv = np.diff(v)
+    di = np.diff(i)
+    scale = float(np.percentile(np.abs(i), 95))
+    forward = dt[dt > 0.0]
+    typical_dt = float(np.median(forward)) if forward.size else 0.0
+    # Current steps, not noise, between samples close in time (no gap in between).
+    steps = (np.abs(di) > 0.05 * scale) & (dt > 0.0) & (dt <= 3.0 * typical_dt)
+    if scale > 0.0 and np.count_nonzero(steps) >= MIN_STEPS:
+        sv, si = dv[steps], di[steps]
+        correlation = float(np.sum(sv * si) / np.sqrt(np.sum(sv * sv) * np.sum(si * si)))
+        if correlation > MIN_CORRELATION:
+            slope_mv = 1000.0 * float(np.sum(sv * si) / np.sum(si * si))
+            return InputProblem('current sign', (
+                f'the current\'s sign contradicts the voltage: the voltage rises with the '
+                f'discharge current ({slope_mv:+.3g} mV/A over {np.count_nonzero(steps)} current '
+                f'steps, correlation {correlation:+.2f}); use {fix}'))
+        if correlation < -MIN_CORRELATION:
+            return None
+    # Few steps (a constant-current test): charging while the voltage falls is impossible.
+    mean_i = float(np.mean(i))
+    fall = float(v[0] - v[-1])
+    if mean_i < -0.01 * max(scale, 1e-9) and fall > 0.02 * float(np.median(v)):
+        return InputProblem('current sign', (
+            f'the current\'s sign contradicts the voltage: a mean charging current of '
+            f'{-mean_i:.3g} A while the voltage falls by {fall:.3g} V; use {fix}'))
+    return None
+
+
+class InputWatch:
+    """`check_samples` over a live stream, window by window (the estimator node's).
+
+    `add(t, v, i)` keeps the sample; when the window holds `window_s` of stamps and at least
+    `min_samples` samples (or `max_samples`), it is judged and emptied: `add` then returns True,
+    and `problem` says what the last judged window showed (None: nothing wrong). `judged` counts
+    the windows judged.
+    """
+
+    def __init__(self, limits: InputLimits, *, sign_option: str, current_sign: str,
+                 max_step_s: float, window_s: float = 20.0, min_samples: int = 50,
+                 max_samples: int = 20000) -> None:
+        self.limits = limits
+        self.sign_option = sign_option
+        self.current_sign = current_sign
+        self.max_step_s = max_step_s
+        self.window_s = window_s
+        self.min_samples = min_samples
+        self.max_samples = max_samples
+        self.problem: InputProblem | None = None
+        self.judged = 0
+        self._samples: list[tuple[float, float, float]] = []
+
+    def add(self, t_s: float, voltage_v: float, current_a: float) -> bool:
+        """Keep one sample; True when this sample completed a window (then judged)."""
+        samples = self._samples
+        samples.append((t_s, voltage_v, current_a))
+        n = len(samples)
+        span = abs(samples[-1][0] - samples[0][0])
+        if n < self.max_samples and (n < self.min_samples or not span >= self.window_s):
+            return False
+        t, v, i = np.array(samples).T
+        self._samples = []
+        self.problem = check_samples(t, v, i, self.limits, sign_option=self.sign_option,
+                                     current_sign=self.current_sign, max_step_s=self.max_step_s)
+        self.judged += 1
+        return True
