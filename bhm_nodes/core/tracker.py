@@ -392,11 +392,11 @@ class SocTracker:
         self.reinitializations += 1
         self._rival = None
         self._run = (math.nan, math.nan, 0)
-        self._mean_current = sample.current_a if settled_current_a == 0.0 else self._mean_current
         x = state_from_voltage(self.model, sample.voltage_v, sample.current_a,
                                settled_current_a=settled_current_a)
         if settled_current_a == 0.0:
-            self._start_in_flight_hypothesis(sample)
+            self._start_in_flight_hypothesis(sample, settled_current_a=self._mean_current)
+            self._mean_current = sample.current_a
         soc0 = float(self.model.soc(x))
         return self._initialize(sample, x, STATUS_WARN, (
             f'{why}: re-initialized from the voltage at SOC {soc0:.3f} '
@@ -426,8 +426,10 @@ class SocTracker:
         sigma = current_scale_a * dt_s / (self.battery.capacity_ah * 3600.0)
         est.p = est.p + np.outer(g, g) * (sigma * sigma / (gg * gg))
 
-    def _start_in_flight_hypothesis(self, sample: Sample) -> None:
-        """Under load at the first sample, also try the polarization settled under that load.
+    def _start_in_flight_hypothesis(self, sample: Sample, *,
+                                    settled_current_a: float | None = None) -> None:
+        """Under load at the first sample, also try the polarization settled under that load
+        (or under `settled_current_a`: after a gap in flight, the mean current before it).
 
         One voltage cannot tell a battery just loaded at take-off (rested polarization) from
         one that has been under that load for minutes (an estimator restarted in flight): the
@@ -439,7 +441,8 @@ class SocTracker:
                 or self.config.estimator == 'cc'):
             return
         rival = make_estimator(self.config.estimator, self.battery.model, self.battery.tuning)
-        rival.reset(state_from_voltage(rival.model, sample.voltage_v, sample.current_a))
+        rival.reset(state_from_voltage(rival.model, sample.voltage_v, sample.current_a,
+                                       settled_current_a=settled_current_a))
         self._rival, self._scores = rival, [0.0, 0.0]
         self._rival_until_s = sample.t_s + self.config.hypothesis_window_s
 

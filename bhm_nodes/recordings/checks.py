@@ -70,11 +70,13 @@ class InputProblem:
 
 def check_samples(time_s: ArrayLike, voltage_v: ArrayLike, current_a: ArrayLike,
                   limits: InputLimits = InputLimits(), *, sign_option: str = '--current-sign',
-                  current_sign: str = 'discharge-positive',
+                  current_sign: str | None = 'discharge-positive',
+                  sign_fix: str | None = None,
                   max_step_s: float | None = None) -> InputProblem | None:
     """The first problem of the samples (time s, voltage V, current A discharge positive), or
     None. `sign_option` and `current_sign` name the option that flips the sign and its value
-    now; `max_step_s`, when given, is the longest median step between stamps in seconds."""
+    now (None: unknown), or `sign_fix` says how to fix the sign in words; `max_step_s`, when
+    given, is the longest median step between stamps in seconds."""
     t = np.asarray(time_s, dtype=float)
     v = np.asarray(voltage_v, dtype=float)
     i = np.asarray(current_a, dtype=float)
@@ -89,7 +91,7 @@ def check_samples(time_s: ArrayLike, voltage_v: ArrayLike, current_a: ArrayLike,
             'in reverse order; sort it by time'))
     for problem in (_voltage_problem(v, i, limits), _current_problem(i, limits),
                     _time_problem(t, i, limits, max_step_s),
-                    _sign_problem(t, v, i, sign_option, current_sign)):
+                    _sign_problem(t, v, i, sign_fix or _sign_fix(sign_option, current_sign))):
         if problem is not None:
             return problem
     return None
@@ -97,7 +99,7 @@ def check_samples(time_s: ArrayLike, voltage_v: ArrayLike, current_a: ArrayLike,
 
 def check_recording(recording: Any, limits: InputLimits = InputLimits(), *,
                     sign_option: str = '--current-sign',
-                    current_sign: str = 'discharge-positive') -> None:
+                    current_sign: str | None = 'discharge-positive') -> None:
     """Raise `RecordingError` (one line naming the fix) if `check_samples` finds a problem in a
     `Recording` (or anything with `time_s`, `voltage_v`, `current_a`)."""
     problem = check_samples(recording.time_s, recording.voltage_v, recording.current_a, limits,
@@ -176,11 +178,15 @@ def _time_problem(t: np.ndarray, i: np.ndarray, limits: InputLimits,
         'them to s'))
 
 
-def _sign_problem(t: np.ndarray, v: np.ndarray, i: np.ndarray, sign_option: str,
-                  current_sign: str) -> InputProblem | None:
-    other = ('discharge-negative' if current_sign == 'discharge-positive'
-             else 'discharge-positive')
-    fix = f'{sign_option} {other}'
+def _sign_fix(sign_option: str, current_sign: str | None) -> str:
+    if current_sign is None:
+        return f'flip it with {sign_option}'
+    other = 'discharge-negative' if current_sign == 'discharge-positive' else 'discharge-positive'
+    return f'use {sign_option} {other}'
+
+
+def _sign_problem(t: np.ndarray, v: np.ndarray, i: np.ndarray,
+                  fix: str) -> InputProblem | None:
     dt = np.diff(t)
     dv = np.diff(v)
     di = np.diff(i)
@@ -189,15 +195,16 @@ def _sign_problem(t: np.ndarray, v: np.ndarray, i: np.ndarray, sign_option: str,
     typical_dt = float(np.median(forward)) if forward.size else 0.0
     # Current steps, not noise, between samples close in time (no gap in between).
     steps = (np.abs(di) > 0.05 * scale) & (dt > 0.0) & (dt <= 3.0 * typical_dt)
-    if scale > 0.0 and np.count_nonzero(steps) >= MIN_STEPS:
-        sv, si = dv[steps], di[steps]
-        correlation = float(np.sum(sv * si) / np.sqrt(np.sum(sv * sv) * np.sum(si * si)))
+    sv, si = dv[steps], di[steps]
+    spread = float(np.sqrt(np.sum(sv * sv) * np.sum(si * si)))
+    if sv.size >= MIN_STEPS and spread > 0.0:
+        correlation = float(np.sum(sv * si)) / spread
         if correlation > MIN_CORRELATION:
             slope_mv = 1000.0 * float(np.sum(sv * si) / np.sum(si * si))
             return InputProblem('current sign', (
-                f'the current\'s sign contradicts the voltage: the voltage rises with the '
-                f'discharge current ({slope_mv:+.3g} mV/A over {np.count_nonzero(steps)} current '
-                f'steps, correlation {correlation:+.2f}); use {fix}'))
+                f'wrong current sign: the voltage rises with the discharge current '
+                f'({slope_mv:+.3g} mV/A over {sv.size} current steps, correlation '
+                f'{correlation:+.2f}); {fix}'))
         if correlation < -MIN_CORRELATION:
             return None
     # Few steps (a constant-current test): charging while the voltage falls is impossible.
@@ -205,26 +212,25 @@ def _sign_problem(t: np.ndarray, v: np.ndarray, i: np.ndarray, sign_option: str,
     fall = float(v[0] - v[-1])
     if mean_i < -0.01 * max(scale, 1e-9) and fall > 0.02 * float(np.median(v)):
         return InputProblem('current sign', (
-            f'the current\'s sign contradicts the voltage: a mean charging current of '
-            f'{-mean_i:.3g} A while the voltage falls by {fall:.3g} V; use {fix}'))
+            f'wrong current sign: a mean charging current of {-mean_i:.3g} A while the voltage falls by {fall:.3g} V; {fix}'))
     return None
 
 
 class InputWatch:
     """`check_samples` over a live stream, window by window (the estimator node's).
 
-    `add(t, v, i)` keeps the sample; when the window holds `window_s` of stamps and at least
+    `add(t, v, i)` keeps the sample of a contiguous stream (`restart` when samples were
+    missed); when the window holds `window_s` of stamps and at least
     `min_samples` samples (or `max_samples`), it is judged and emptied: `add` then returns True,
     and `problem` says what the last judged window showed (None: nothing wrong). `judged` counts
     the windows judged.
     """
 
-    def __init__(self, limits: InputLimits, *, sign_option: str, current_sign: str,
-                 max_step_s: float, window_s: float = 20.0, min_samples: int = 50,
+    def __init__(self, limits: InputLimits, *, sign_fix: str, max_step_s: float,
+                 window_s: float = 20.0, min_samples: int = 50,
                  max_samples: int = 20000) -> None:
         self.limits = limits
-        self.sign_option = sign_option
-        self.current_sign = current_sign
+        self.sign_fix = sign_fix
         self.max_step_s = max_step_s
         self.window_s = window_s
         self.min_samples = min_samples
@@ -243,7 +249,11 @@ class InputWatch:
             return False
         t, v, i = np.array(samples).T
         self._samples = []
-        self.problem = check_samples(t, v, i, self.limits, sign_option=self.sign_option,
-                                     current_sign=self.current_sign, max_step_s=self.max_step_s)
+        self.problem = check_samples(t, v, i, self.limits, sign_fix=self.sign_fix,
+                                     max_step_s=self.max_step_s)
         self.judged += 1
         return True
+
+    def restart(self) -> None:
+        """Drop the window's samples (the stream it saw was not contiguous)."""
+        self._samples = []

@@ -15,6 +15,14 @@ others go to `on_sample`, which runs `process`, as the rclpy subscription does f
 the node keeps the loop told of its SOC level and the prognoser's warning, which the outputs
 carry. rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 
+The samples are checked before the filter (`SocTracker`: values finite, voltage and current
+within what the battery gives, stamps neither back nor far ahead; the refused ones counted by
+kind in the diagnostics), and windows of the stream are checked for what no single sample
+shows (`bhm_nodes.recordings.checks.InputWatch`: currents in mA, voltages in mV, stamps in ms,
+samples in reverse order, a current sign the voltage contradicts): the diagnostics are then
+ERROR with the reason. On `rcl` the C fast path starts once a first window has been judged
+clean (until then every sample goes through Python, where the watch sees it).
+
 `input_location` selects one battery of a topic that carries several (MAVROS's
 `/mavros/battery`, with `location` 'id0', 'id1', ...): only the BatteryStates whose `location`
 equals it are samples; the others are counted (`samples_other_location`) and dropped before the
@@ -39,6 +47,7 @@ from bhm_nodes.core.alerts import Thresholds
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
                                     Skipped, SocEstimate, SocTracker, TrackerConfig)
+from bhm_nodes.recordings.checks import InputLimits, InputWatch
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMPLE_PATH_PARAM,
                                   SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param,
@@ -56,6 +65,12 @@ PARAMS = (
           -1.0, 1.0),
     Param('battery_id', '', "battery id for frame_id and diagnostics; '' = the namespace"),
     Param('max_gap_s', 5.0, 'a gap between samples longer than this is reported (s)', 0.01, 3600.0),
+    Param('max_c_rate', 200.0, 'a current above this many times the capacity (A per Ah) is '
+          'refused as implausible', 1.0, 100000.0),
+    Param('max_jump_s', 600.0, 'a stamp further ahead of the last than this is refused, until '
+          'a steady run of such stamps re-anchors the clock (s)', 0.01, 1.0e9),
+    Param('relax_s', 300.0, 'after a gap longer than this the estimator restarts from the '
+          'voltage (s)', 0.01, 1.0e9),
     Param('silence_timeout_s', 3.0, 'no sample for this long (wall time) is reported (s)',
           0.1, 3600.0),
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
@@ -82,8 +97,19 @@ class EstimatorNode(Node):
         check_sample_path(p['sample_path'])
         self.battery = battery_from_param(p['battery_file'])
         initial = None if p['initial_soc'] < 0 else p['initial_soc']
-        self.tracker = SocTracker(self.battery, TrackerConfig(
-            estimator=p['estimator'], initial_soc=initial, max_gap_s=p['max_gap_s']))
+        try:
+            self.tracker = SocTracker(self.battery, TrackerConfig(
+                estimator=p['estimator'], initial_soc=initial, max_gap_s=p['max_gap_s'],
+                max_c_rate=p['max_c_rate'], max_jump_s=p['max_jump_s'], relax_s=p['relax_s']))
+        except ValueError as err:
+            raise ConfigError(str(err)) from err
+        self.input_watch = InputWatch(
+            InputLimits.of_battery(self.battery, max_c_rate=p['max_c_rate']),
+            sign_fix='the publisher has it flipped: a BatteryState current is negative when '
+                     'discharging', max_step_s=p['max_gap_s'])
+        self.input_problem = ''
+        self.watch_fast_count = 0
+        self.pending_fast: Any = None   # the loop's fast path, given once the input is judged
         try:
             self.soc_level = LevelWithHysteresis(Thresholds(
                 p['soc_warn'], p['soc_critical'], p['soc_hysteresis']))
@@ -147,14 +173,38 @@ class EstimatorNode(Node):
             self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc', 'bhm/battery_state',
             qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS), self.battery_id,
             self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
-        core = self.tracker.core
-        if core is not None:   # all told before the first sample
-            loop.set_fast(core, self.battery.capacity_ah, *conv.fast_path_conversions())
-            loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
-            loop.set_rul_warning(0, -math.inf)
-            self.fast_core = core
+        self.pending_fast = self.tracker.core   # given in publish_diagnostics (see above)
         self.sample_loop = loop
         loop.start()
+
+    def _start_fast_path(self) -> None:
+        """Give the loop the tracker's C step once the watch has judged a window clean."""
+        core = self.pending_fast
+        if core is None or self.input_watch.judged == 0 or self.input_watch.problem:
+            return
+        self.pending_fast = None
+        loop = self.sample_loop
+        loop.set_fast(core, self.battery.capacity_ah, *conv.fast_path_conversions())
+        loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
+        level, _, wall = self.eod_warning
+        loop.set_rul_warning(level, wall + self.eod_timeout_s)
+        self.fast_core = core
+
+    def _watch(self, sample: Sample) -> None:
+        """Give the input watch `sample`; say what a judged window showed."""
+        n_fast = self.n_fast()
+        if n_fast != self.watch_fast_count:   # the fast path took samples: not contiguous
+            self.watch_fast_count = n_fast
+            self.input_watch.restart()
+        if not self.input_watch.add(sample.t_s, sample.voltage_v, sample.current_a):
+            return
+        problem = self.input_watch.problem
+        text = '' if problem is None else problem.message
+        if text and text != self.input_problem:
+            self.get_logger().error(f'input: {text}')
+        elif self.input_problem and not text:
+            self.get_logger().info('input: the last window of samples is plausible again')
+        self.input_problem = text
 
     def n_fast(self) -> int:
         """Samples the loop's fast path took (not counted in `n_used`)."""
@@ -186,6 +236,7 @@ class EstimatorNode(Node):
         """Every sample of both sample paths: the estimate to publish, or None (a warning,
         throttled per kind of problem, says why the sample was not used)."""
         try:
+            self._watch(sample)
             result = self.tracker.update(sample)
             if isinstance(result, Skipped):
                 self.n_skipped += 1
@@ -274,6 +325,8 @@ class EstimatorNode(Node):
     def publish_diagnostics(self) -> None:
         """One status for this battery: SOC level, filter health, silence."""
         self._catch_up()
+        if self.sample_loop is not None:
+            self._start_fast_path()
         status, message = STATUS_OK, 'ok'
         n_fast = self.n_fast()
         values = {'estimator': self.estimator_name, 'samples_used': str(self.n_used + n_fast),
@@ -285,8 +338,11 @@ class EstimatorNode(Node):
             values.update(input_location=self.input_location, sample_path='rclpy',
                           samples_other_location=str(self.n_other_location))
         newly_skipped = self.skipped_since_report(self.n_skipped)
+        values.update(input_problem=self.input_problem,
+                      input_windows_judged=str(self.input_watch.judged))
         if self.last is None:
-            status, message = STATUS_WARN, 'no valid sample yet'
+            status, message = ((STATUS_ERROR, f'input: {self.input_problem}')
+                               if self.input_problem else (STATUS_WARN, 'no valid sample yet'))
         else:
             age = time.monotonic() - self.last_wall
             values.update(soc=f'{self.last.soc:.4f}', soc_std=f'{self.last.soc_std:.4f}',
@@ -309,6 +365,8 @@ class EstimatorNode(Node):
             if newly_skipped and status == STATUS_OK:
                 status, message = STATUS_WARN, (f'{newly_skipped} samples skipped since the '
                                                 f'last report: {self.last_skip}')
+            if self.input_problem:
+                status, message = STATUS_ERROR, f'input: {self.input_problem}'
             if age > self.silence_timeout_s:
                 status, message = STATUS_ERROR, f'no battery/state for {age:.1f} s'
         array = DiagnosticArray()

@@ -24,8 +24,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.tracker import Sample
+from bhm_nodes.recordings.checks import check_recording
 from bhm_nodes.recordings.recording import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC, TRUTH_TOPIC, Recording,
-                          RecordingError, read_csv, typestore)
+                          RecordingError, read_csv, read_recording, typestore)
 from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import ConfigError, Param, declare
@@ -176,8 +177,13 @@ class SensorReplay(Node):
             raise ConfigError(msg)
         self.is_csv = self.log is None and not (self.path.is_dir()
                                                 or self.path.suffix in ('.mcap', '.db3'))
-        # Fail at start-up, with the reason, on a file that cannot be read at all.
+        # Fail at start-up, with the reason, on a file that cannot be read at all, or whose
+        # order or current sign is wrong.
         next(iter(self.items()), None)
+        check_recording(self.log or read_recording(self.path, topic=self.p['topic'],
+                                                   current_sign=self.p['current_sign']),
+                        sign_option="parameter 'current_sign'",
+                        current_sign=self.p['current_sign'])
         self.state_pub = self.create_publisher(BatteryState, 'battery/state', REPLAY_QOS)
         self.truth_pub = self.create_publisher(BatteryState, 'truth/battery_state', REPLAY_QOS)
         self.clock_pub = (self.create_publisher(Clock, '/clock', 10)

@@ -34,6 +34,7 @@ from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prognostics import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
 from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate, point_eod_s
+from bhm_nodes.recordings.checks import InputLimits, check_recording
 from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
 from bhm_nodes.config.share import packaged_battery_file
 
@@ -224,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
                                    instance=args.instance)
         for warning in recording.warnings:
             print(f'bhm-evaluate: warning: {warning}', file=sys.stderr)
+        check_recording(recording, InputLimits.of_battery(battery),
+                        current_sign=args.current_sign)
         plan = load_flight_plan(args.flight_plan) if args.flight_plan else None
         base = EvaluationConfig(
             tracker=TrackerConfig(estimator=args.estimator, initial_soc=args.initial_soc),

@@ -29,6 +29,7 @@ from bhm_nodes.identify.hppc import (
 from bhm_nodes.identify.ocv_fit import slow_branch
 from bhm_nodes.identify.readers import FORMATS, read_test_file
 from bhm_nodes.identify.segment import HppcError, SegmentConfig
+from bhm_nodes.recordings.checks import InputLimits, check_recording
 from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, RecordingError
 from bhm_nodes.tools.cli import run_cli
 
@@ -149,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
     record = read_test_file(args.hppc_file, file_format=args.file_format,
                             current_sign=args.current_sign, topic=args.topic,
                             instance=args.instance)
+    check_recording(record, InputLimits.of_pack(capacity_ah=args.capacity_ah),
+                    current_sign=args.current_sign)
     shape = None
     if args.ocv_file is not None:
         ocv_record = read_test_file(args.ocv_file, file_format=args.ocv_format,
