@@ -15,6 +15,7 @@ docs/testing.md, Input checks.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,12 +72,13 @@ class InputProblem:
 def check_samples(time_s: ArrayLike, voltage_v: ArrayLike, current_a: ArrayLike,
                   limits: InputLimits = InputLimits(), *, sign_option: str = '--current-sign',
                   current_sign: str | None = 'discharge-positive',
-                  sign_fix: str | None = None,
-                  max_step_s: float | None = None) -> InputProblem | None:
+                  sign_fix: str | None = None, max_step_s: float | None = None,
+                  sign: bool = True) -> InputProblem | None:
     """The first problem of the samples (time s, voltage V, current A discharge positive), or
     None. `sign_option` and `current_sign` name the option that flips the sign and its value
     now (None: unknown), or `sign_fix` says how to fix the sign in words; `max_step_s`, when
-    given, is the longest median step between stamps in seconds."""
+    given, is the longest median step between stamps in seconds; `sign=False` leaves the sign
+    out."""
     t = np.asarray(time_s, dtype=float)
     v = np.asarray(voltage_v, dtype=float)
     i = np.asarray(current_a, dtype=float)
@@ -91,7 +93,8 @@ def check_samples(time_s: ArrayLike, voltage_v: ArrayLike, current_a: ArrayLike,
             'in reverse order; sort it by time'))
     for problem in (_voltage_problem(v, i, limits), _current_problem(i, limits),
                     _time_problem(t, i, limits, max_step_s),
-                    _sign_problem(t, v, i, sign_fix or _sign_fix(sign_option, current_sign))):
+                    _sign_problem(t, v, i, sign_fix or _sign_fix(sign_option, current_sign))
+                    if sign else None):
         if problem is not None:
             return problem
     return None
@@ -185,45 +188,63 @@ def _sign_fix(sign_option: str, current_sign: str | None) -> str:
     return f'use {sign_option} {other}'
 
 
-def _sign_problem(t: np.ndarray, v: np.ndarray, i: np.ndarray,
-                  fix: str) -> InputProblem | None:
+def sign_steps(t: np.ndarray, v: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """`[sum dv di, sum dv^2, sum di^2, count]` over the current steps of the samples (steps
+    above 5 % of the load, between samples close in time: no gap in between)."""
     dt = np.diff(t)
     dv = np.diff(v)
     di = np.diff(i)
-    scale = float(np.percentile(np.abs(i), 95))
     forward = dt[dt > 0.0]
-    typical_dt = float(np.median(forward)) if forward.size else 0.0
-    # Current steps, not noise, between samples close in time (no gap in between).
-    steps = (np.abs(di) > 0.05 * scale) & (dt > 0.0) & (dt <= 3.0 * typical_dt)
+    if forward.size == 0:
+        return np.zeros(4)
+    scale = float(np.percentile(np.abs(i), 95))
+    steps = (np.abs(di) > 0.05 * scale) & (dt > 0.0) & (dt <= 3.0 * float(np.median(forward)))
     sv, si = dv[steps], di[steps]
-    spread = float(np.sqrt(np.sum(sv * sv) * np.sum(si * si)))
-    if sv.size >= MIN_STEPS and spread > 0.0:
-        correlation = float(np.sum(sv * si)) / spread
-        if correlation > MIN_CORRELATION:
-            slope_mv = 1000.0 * float(np.sum(sv * si) / np.sum(si * si))
-            return InputProblem('current sign', (
-                f'wrong current sign: the voltage rises with the discharge current '
-                f'({slope_mv:+.3g} mV/A over {sv.size} current steps, correlation '
-                f'{correlation:+.2f}); {fix}'))
-        if correlation < -MIN_CORRELATION:
-            return None
+    return np.array([np.sum(sv * si), np.sum(sv * sv), np.sum(si * si), float(sv.size)])
+
+
+def sign_verdict(stats: np.ndarray, fix: str) -> tuple[bool, InputProblem | None]:
+    """`(judged, problem)` from the sums of `sign_steps`: judged once there are enough steps,
+    clearly correlated one way or the other."""
+    s_vi, s_vv, s_ii, count = (float(x) for x in stats)
+    spread = math.sqrt(s_vv * s_ii)
+    if count < MIN_STEPS or not spread > 0.0:
+        return False, None
+    correlation = s_vi / spread
+    if correlation > MIN_CORRELATION:
+        return True, InputProblem('current sign', (
+            f'wrong current sign: the voltage rises with the discharge current '
+            f'({1000.0 * s_vi / s_ii:+.3g} mV/A over {count:.0f} current steps, correlation '
+            f'{correlation:+.2f}); {fix}'))
+    return correlation < -MIN_CORRELATION, None
+
+
+def _sign_problem(t: np.ndarray, v: np.ndarray, i: np.ndarray,
+                  fix: str) -> InputProblem | None:
+    judged, problem = sign_verdict(sign_steps(t, v, i), fix)
+    if judged:
+        return problem
     # Few steps (a constant-current test): charging while the voltage falls is impossible.
+    scale = float(np.percentile(np.abs(i), 95))
     mean_i = float(np.mean(i))
     fall = float(v[0] - v[-1])
     if mean_i < -0.01 * max(scale, 1e-9) and fall > 0.02 * float(np.median(v)):
         return InputProblem('current sign', (
-            f'wrong current sign: a mean charging current of {-mean_i:.3g} A while the voltage falls by {fall:.3g} V; {fix}'))
+            f'wrong current sign: a mean charging current of {-mean_i:.3g} A while the '
+            f'voltage falls by {fall:.3g} V; {fix}'))
     return None
 
 
 class InputWatch:
-    """`check_samples` over a live stream, window by window (the estimator node's).
+    """The checks of `check_samples` over a live stream (the estimator node's).
 
-    `add(t, v, i)` keeps the sample of a contiguous stream (`restart` when samples were
-    missed); when the window holds `window_s` of stamps and at least
-    `min_samples` samples (or `max_samples`), it is judged and emptied: `add` then returns True,
-    and `problem` says what the last judged window showed (None: nothing wrong). `judged` counts
-    the windows judged.
+    `add(t, v, i)` keeps a sample of a contiguous stream (call `restart` when samples were
+    missed). When the window holds `window_s` of stamps and at least `min_samples` samples (or
+    `max_samples`), it is checked for order, units and steps and emptied, and `add` returns
+    True; the current steps of the windows add up until they are enough to judge the sign,
+    then again from none (`sign_judged` once the first verdict is in). `problem` says what the
+    last judged window or the last verdict on the sign showed (None: nothing wrong); `judged`
+    counts the windows.
     """
 
     def __init__(self, limits: InputLimits, *, sign_fix: str, max_step_s: float,
@@ -237,6 +258,9 @@ class InputWatch:
         self.max_samples = max_samples
         self.problem: InputProblem | None = None
         self.judged = 0
+        self.sign_judged = False
+        self._sign_problem: InputProblem | None = None
+        self._steps = np.zeros(4)
         self._samples: list[tuple[float, float, float]] = []
 
     def add(self, t_s: float, voltage_v: float, current_a: float) -> bool:
@@ -249,9 +273,16 @@ class InputWatch:
             return False
         t, v, i = np.array(samples).T
         self._samples = []
-        self.problem = check_samples(t, v, i, self.limits, sign_fix=self.sign_fix,
-                                     max_step_s=self.max_step_s)
         self.judged += 1
+        problem = check_samples(t, v, i, self.limits, max_step_s=self.max_step_s, sign=False)
+        if problem is None:
+            self._steps += sign_steps(t, v, i)
+            judged, sign_problem = sign_verdict(self._steps, self.sign_fix)
+            if judged:   # a verdict on these steps; the next ones are judged afresh
+                self.sign_judged = True
+                self._sign_problem = sign_problem
+                self._steps = np.zeros(4)
+        self.problem = problem or self._sign_problem
         return True
 
     def restart(self) -> None:

@@ -37,6 +37,11 @@
  * the time.monotonic() `until`). `counts()` says how many samples took the fast path, and
  * `last_fast_time()` when the last did (time.monotonic(), None before the first).
  *
+ * `recent()` hands over the numbers of every sample taken since the last call, both paths:
+ * `(data, lost)`, data the bytes of (t, voltage, current) float64 triples (ROS sign), lost how
+ * many fell out of the buffer (RECENT_SIZE) before being handed over. The node's input watch
+ * reads them, so that it sees the whole stream without a Python call per sample.
+ *
  * The Python work runs on the loop's own thread, woken by the rmw's new-message callback. Not
  * inside that callback: it runs on Fast DDS's receiving thread, which an rclpy call creating or
  * destroying an entity waits for while holding the GIL (rclpy does that when `use_sim_time`
@@ -59,6 +64,7 @@
 #include "fast_tracker_api.h"
 
 #define HEALTH_LEVELS 3   /* warning levels ok, low, critical: conversions.WARNING_LEVELS */
+#define RECENT_SIZE 4096  /* samples kept for recent(): 10 s at 400 Hz */
 
 typedef struct {
   PyObject_HEAD
@@ -101,6 +107,10 @@ typedef struct {
   double discharge_sign;
   unsigned long long n_fast;
   double last_fast_s;
+  /* Every sample's numbers for recent(), a ring guarded by recent_mutex. */
+  pthread_mutex_t recent_mutex;
+  double recent[RECENT_SIZE][3];
+  unsigned long long n_recent, n_recent_read;
 } SampleLoop;
 
 /* Clean-up calls whose failure leaves nothing to do but go on. */
@@ -484,6 +494,13 @@ static void publish_outputs(SampleLoop *self) {
 /* Called without the GIL, with this thread's own Python thread state. */
 static void handle_sample(SampleLoop *self, PyThreadState *thread_state) {
   const sensor_msgs__msg__BatteryState *in = &self->in;
+  pthread_mutex_lock(&self->recent_mutex);
+  double *kept = self->recent[self->n_recent % RECENT_SIZE];
+  kept[0] = (double)in->header.stamp.sec + 1e-9 * (double)in->header.stamp.nanosec;
+  kept[1] = (double)in->voltage;
+  kept[2] = (double)in->current;
+  self->n_recent++;
+  pthread_mutex_unlock(&self->recent_mutex);
   int fast = fast_sample(self);
   if (fast) {
     if (fast > 0)
@@ -747,6 +764,26 @@ static PyObject *SampleLoop_set_rul_warning(SampleLoop *self, PyObject *args) {
   Py_RETURN_NONE;
 }
 
+static PyObject *SampleLoop_recent(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
+  pthread_mutex_lock(&self->recent_mutex);
+  unsigned long long first = self->n_recent_read, end = self->n_recent, lost = 0;
+  if (end - first > RECENT_SIZE) {
+    lost = end - first - RECENT_SIZE;
+    first = end - RECENT_SIZE;
+  }
+  Py_ssize_t n = (Py_ssize_t)(end - first);
+  PyObject *data = PyBytes_FromStringAndSize(NULL, n * (Py_ssize_t)(3 * sizeof(double)));
+  if (data) {
+    double *out = (double *)PyBytes_AS_STRING(data);
+    for (unsigned long long k = first; k < end; ++k, out += 3)
+      memcpy(out, self->recent[k % RECENT_SIZE], 3 * sizeof(double));
+    self->n_recent_read = end;
+  }
+  pthread_mutex_unlock(&self->recent_mutex);
+  if (!data) return NULL;
+  return Py_BuildValue("(NK)", data, lost);
+}
+
 static PyObject *SampleLoop_last_fast_time(SampleLoop *self, PyObject *Py_UNUSED(ignored)) {
   pthread_mutex_lock(&self->fast_mutex);
   unsigned long long n = self->n_fast;
@@ -762,6 +799,7 @@ static PyObject *SampleLoop_new(PyTypeObject *type, PyObject *args, PyObject *kw
     pthread_mutex_init(&self->mutex, NULL);
     pthread_cond_init(&self->cond, NULL);
     pthread_mutex_init(&self->fast_mutex, NULL);
+    pthread_mutex_init(&self->recent_mutex, NULL);
     self->soc_lo = -INFINITY;
     self->soc_hi = INFINITY;
     self->rul_until_s = -INFINITY;
@@ -776,6 +814,7 @@ static void SampleLoop_dealloc(SampleLoop *self) {
   pthread_cond_destroy(&self->cond);
   pthread_mutex_destroy(&self->mutex);
   pthread_mutex_destroy(&self->fast_mutex);
+  pthread_mutex_destroy(&self->recent_mutex);
   Py_XDECREF(self->callback);
   Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -813,6 +852,9 @@ static PyMethodDef SampleLoop_methods[] = {
      "set_rul_warning(level, until): the prognoser's warning, until time.monotonic() `until`."},
     {"last_fast_time", (PyCFunction)SampleLoop_last_fast_time, METH_NOARGS,
      "time.monotonic() of the last sample through the fast path, or None."},
+    {"recent", (PyCFunction)SampleLoop_recent, METH_NOARGS,
+     "(data, lost): the (t, voltage, current) float64 triples of the samples taken since the "
+     "last call (bytes, ROS sign) and how many were lost from the buffer before it."},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject SampleLoopType = {

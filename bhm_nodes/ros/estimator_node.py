@@ -20,8 +20,9 @@ within what the battery gives, stamps neither back nor far ahead; the refused on
 kind in the diagnostics), and windows of the stream are checked for what no single sample
 shows (`bhm_nodes.recordings.checks.InputWatch`: currents in mA, voltages in mV, stamps in ms,
 samples in reverse order, a current sign the voltage contradicts): the diagnostics are then
-ERROR with the reason. On `rcl` the C fast path starts once a first window has been judged
-clean (until then every sample goes through Python, where the watch sees it).
+ERROR with the reason. On `rcl` the watch reads the sample loop's buffer of every sample's
+numbers (`recent()`) on a timer of the executor, so that the fast path's samples need no
+Python call.
 
 `input_location` selects one battery of a topic that carries several (MAVROS's
 `/mavros/battery`, with `location` 'id0', 'id1', ...): only the BatteryStates whose `location`
@@ -55,6 +56,8 @@ from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMP
                                   check_sample_path, declare, load_sample_loop, qos_numbers,
                                   run_node)
 
+# How often the input watch reads the C sample loop's buffer (s): 200 samples at 400 Hz.
+WATCH_PERIOD_S = 0.5
 # The diagnostics key counting each kind of skipped sample: skipped_non_finite, ...
 SKIP_KEYS = {kind: 'skipped_' + kind.replace(' ', '_').replace('-', '_') for kind in SKIP_KINDS}
 
@@ -108,8 +111,6 @@ class EstimatorNode(Node):
             sign_fix='the publisher has it flipped: a BatteryState current is negative when '
                      'discharging', max_step_s=p['max_gap_s'])
         self.input_problem = ''
-        self.watch_fast_count = 0
-        self.pending_fast: Any = None   # the loop's fast path, given once the input is judged
         try:
             self.soc_level = LevelWithHysteresis(Thresholds(
                 p['soc_warn'], p['soc_critical'], p['soc_hysteresis']))
@@ -173,30 +174,27 @@ class EstimatorNode(Node):
             self.handle.pointer, self.on_sample, 'battery/state', 'bhm/soc', 'bhm/battery_state',
             qos_numbers(SENSOR_QOS), qos_numbers(OUTPUT_QOS), self.battery_id,
             self.tracker.model.name, self.estimator_name, list(self.tracker.model.state_names))
-        self.pending_fast = self.tracker.core   # given in publish_diagnostics (see above)
+        core = self.tracker.core
+        if core is not None:   # all told before the first sample
+            loop.set_fast(core, self.battery.capacity_ah, *conv.fast_path_conversions())
+            loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
+            loop.set_rul_warning(0, -math.inf)
+            self.fast_core = core
         self.sample_loop = loop
+        self.create_timer(WATCH_PERIOD_S, self._watch_recent)
         loop.start()
 
-    def _start_fast_path(self) -> None:
-        """Give the loop the tracker's C step once the watch has judged a window clean."""
-        core = self.pending_fast
-        if core is None or self.input_watch.judged == 0 or self.input_watch.problem:
-            return
-        self.pending_fast = None
-        loop = self.sample_loop
-        loop.set_fast(core, self.battery.capacity_ah, *conv.fast_path_conversions())
-        loop.set_soc_level(self.soc_level.level, *self.soc_level.band())
-        level, _, wall = self.eod_warning
-        loop.set_rul_warning(level, wall + self.eod_timeout_s)
-        self.fast_core = core
-
-    def _watch(self, sample: Sample) -> None:
-        """Give the input watch `sample`; say what a judged window showed."""
-        n_fast = self.n_fast()
-        if n_fast != self.watch_fast_count:   # the fast path took samples: not contiguous
-            self.watch_fast_count = n_fast
+    def _watch_recent(self) -> None:
+        """Give the input watch the samples the loop took since the last call (rcl)."""
+        data, lost = self.sample_loop.recent()
+        if lost:   # the buffer overflowed: the stream the watch sees has a hole
             self.input_watch.restart()
-        if not self.input_watch.add(sample.t_s, sample.voltage_v, sample.current_a):
+        for t_s, voltage_v, current_a in np.frombuffer(data).reshape(-1, 3).tolist():
+            self._watch(t_s, voltage_v, conv.DISCHARGE_SIGN * current_a)
+
+    def _watch(self, t_s: float, voltage_v: float, current_a: float) -> None:
+        """Give the input watch one sample; say what a judged window showed."""
+        if not self.input_watch.add(t_s, voltage_v, current_a):
             return
         problem = self.input_watch.problem
         text = '' if problem is None else problem.message
@@ -236,7 +234,8 @@ class EstimatorNode(Node):
         """Every sample of both sample paths: the estimate to publish, or None (a warning,
         throttled per kind of problem, says why the sample was not used)."""
         try:
-            self._watch(sample)
+            if self.sample_loop is None:   # rcl: from the loop's buffer (_watch_recent)
+                self._watch(sample.t_s, sample.voltage_v, sample.current_a)
             result = self.tracker.update(sample)
             if isinstance(result, Skipped):
                 self.n_skipped += 1
@@ -325,8 +324,6 @@ class EstimatorNode(Node):
     def publish_diagnostics(self) -> None:
         """One status for this battery: SOC level, filter health, silence."""
         self._catch_up()
-        if self.sample_loop is not None:
-            self._start_fast_path()
         status, message = STATUS_OK, 'ok'
         n_fast = self.n_fast()
         values = {'estimator': self.estimator_name, 'samples_used': str(self.n_used + n_fast),
