@@ -6,6 +6,9 @@
     initial_soc: -1.0             # -1 = from the first voltage (rested, or settled under load)
     battery_id: ''                # '' = the namespace
     max_gap_s: 5.0
+    max_c_rate: 200.0             # currents above this x capacity are refused (A per Ah)
+    max_jump_s: 600.0             # stamps further ahead are refused (a steady run re-anchors)
+    relax_s: 300.0                # after a longer gap, restart from the voltage
     silence_timeout_s: 3.0
     diagnostics_period_s: 1.0
     soc_warn: 0.25

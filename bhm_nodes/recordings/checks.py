@@ -11,7 +11,7 @@ positive slope, or a charging current while the voltage falls, means the sign is
 `check_samples` judges arrays and returns an `InputProblem` (one line naming the fix) or None;
 `check_recording` raises it as a `RecordingError`, which the tools report with exit code 2;
 `InputWatch` judges a live stream window by window, for the estimator node. See
-docs/testing.md, Input checks.
+docs/design.md, Bad input.
 """
 from __future__ import annotations
 
@@ -190,7 +190,7 @@ def _sign_fix(sign_option: str, current_sign: str | None) -> str:
 
 def sign_steps(t: np.ndarray, v: np.ndarray, i: np.ndarray) -> np.ndarray:
     """`[sum dv di, sum dv^2, sum di^2, count]` over the current steps of the samples (steps
-    above 5 % of the load, between samples close in time: no gap in between)."""
+    above 5 % of the load and below 4 times it, between samples close in time)."""
     dt = np.diff(t)
     dv = np.diff(v)
     di = np.diff(i)
@@ -198,7 +198,8 @@ def sign_steps(t: np.ndarray, v: np.ndarray, i: np.ndarray) -> np.ndarray:
     if forward.size == 0:
         return np.zeros(4)
     scale = float(np.percentile(np.abs(i), 95))
-    steps = (np.abs(di) > 0.05 * scale) & (dt > 0.0) & (dt <= 3.0 * float(np.median(forward)))
+    steps = ((np.abs(di) > 0.05 * scale) & (np.abs(di) <= 4.0 * scale) & (dt > 0.0)
+             & (dt <= 3.0 * float(np.median(forward))))   # not a spike, not across a gap
     sv, si = dv[steps], di[steps]
     return np.array([np.sum(sv * si), np.sum(sv * sv), np.sum(si * si), float(sv.size)])
 

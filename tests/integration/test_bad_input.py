@@ -12,7 +12,7 @@ from bhm_msgs.msg import SocEstimate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from bhm_nodes.core.battery import load_battery
-from bhm_nodes.core.tracker import SKIP_KINDS
+from bhm_nodes.core.tracker import SKIP_JUMP, SKIP_KINDS
 from bhm_nodes.config.share import packaged_battery_file, sample_bag
 
 from .conftest import BIN, Graph, Probe
@@ -45,6 +45,7 @@ def test_estimator_skips_bad_samples_and_keeps_running(graph: Graph, probe: Prob
         120: (rows[118][0], rows[120][1], rows[120][2]),    # stamp going backwards
         121: (rows[120][0] - 0.1, rows[121][1], rows[121][2]),  # duplicate of the previous good
         150: (rows[150][0], rows[150][1] * 1000.0, rows[150][2]),  # millivolts
+        200: (rows[200][0], rows[200][1], 1e9),             # a current no battery gives
     }
     data = [bad.get(k, row) for k, row in enumerate(rows)]
     csv = write_flight_csv(tmp_path / 'bad.csv', data)
@@ -63,14 +64,17 @@ def test_estimator_skips_bad_samples_and_keeps_running(graph: Graph, probe: Prob
     assert len(socs) == good, graph.log('estimator')
     assert graph.procs['estimator'].poll() is None
     log = graph.log('estimator')
-    for kind in SKIP_KINDS:   # each kind of problem is told, however close together they come
+    # Each kind of problem is told, however close together they come (a stamp jumping ahead
+    # would hold the replay, which keeps the recording's pace: tests/nodes/test_fault_injection).
+    for kind in set(SKIP_KINDS) - {SKIP_JUMP}:
         assert f'skipped sample ({kind})' in log, log
     # ... and the diagnostics count them by kind and warn while they come.
     name = 'bhm/b1/estimator'
-    probe.wait_for(lambda: probe.last_values(name).get('samples_skipped') == '5', timeout_s=5)
+    probe.wait_for(lambda: probe.last_values(name).get('samples_skipped') == '6', timeout_s=5)
     assert {k: v for k, v in probe.last_values(name).items() if k.startswith('skipped_')} == {
         'skipped_non_finite': '2', 'skipped_implausible_voltage': '1',
-        'skipped_duplicate_stamp': '1', 'skipped_stamp_going_backwards': '1'}
+        'skipped_duplicate_stamp': '1', 'skipped_stamp_going_backwards': '1',
+        'skipped_implausible_current': '1', 'skipped_stamp_jumping_ahead': '0'}
     assert any(s.level == DiagnosticStatus.WARN and 'samples skipped since the last report' in
                s.message for s in probe.statuses(name))
     # The state is sane after the bad samples: the SOC keeps following the discharge.

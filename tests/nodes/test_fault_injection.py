@@ -1,5 +1,6 @@
 """Faults injected into one running estimator process: a stamp 10^6 s ahead, bursts of
-+-10^9 A, two days without samples, a current in mA and a flipped current sign.
++-10^9 A, two days without samples, a current in mA, stamps in ms, a stream in reverse order
+and a flipped current sign.
 
 Every fault is refused and counted by kind in the diagnostics, or bridged; the SOC is back
 within 2 % of the truth after 60 s of good samples (stamps) and the node keeps estimating; the
@@ -160,6 +161,18 @@ def test_every_fault_is_refused_or_bridged_and_the_estimate_recovers(
     values = diagnostics(probe, lambda d: 'in mA' in d.get('input_problem', ''))
     assert last_status(probe).level == DiagnosticStatus.ERROR
     assert 'in mA' in last_status(probe).message
+    # Stamps in ms (each 0.2 s step stamped as 200 s): gaps, and ERROR.
+    rows = flight.fly(20.0)
+    t0 = rows[0][0]
+    rows = [(t0 + 1000.0 * (t - t0), v, i, s) for t, v, i, s in rows]
+    flight.t = rows[-1][0] + DT_S
+    feed.send(rows, answered=len(rows))
+    values = diagnostics(probe, lambda d: 'in ms' in d.get('input_problem', ''))
+    # A stream in reverse order: all but its first refused, and ERROR.
+    rows = flight.fly(30.0)
+    feed.send(rows[::-1], answered=1)
+    values = diagnostics(probe, lambda d: 'reverse order' in d.get('input_problem', ''))
+    assert last_status(probe).level == DiagnosticStatus.ERROR
     # The sign flipped: estimated, but the voltage contradicts it: ERROR with the reason.
     rows = flight.fly(40.0)
     feed.send([(t, v, -i, s) for t, v, i, s in rows], answered=len(rows))
