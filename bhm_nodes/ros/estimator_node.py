@@ -18,9 +18,9 @@ carry. rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 The samples are checked before the filter (`SocTracker`: values finite, voltage and current
 within what the battery gives, stamps neither back nor far ahead; the refused ones counted by
 kind in the diagnostics), and windows of the stream are checked for what no single sample
-shows (`bhm_nodes.recordings.checks.InputWatch`: currents in mA, voltages in mV, stamps in ms,
-samples in reverse order, a current sign the voltage contradicts): the diagnostics are then
-ERROR with the reason. On `rcl` the watch reads the sample loop's buffer of every sample's
+shows (`bhm_nodes.core.input_checks.InputWatch`: currents in mA, voltages in mV, stamps in
+ms, samples in reverse order, a current sign the voltage contradicts): the diagnostics are
+then ERROR with the reason. On `rcl` the watch reads the sample loop's buffer of every sample's
 numbers (`recent()`) on a timer of the executor, so that the fast path's samples need no
 Python call.
 
@@ -46,9 +46,9 @@ from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES, LevelWithHysteresis
 from bhm_nodes.core.alerts import Thresholds
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
+from bhm_nodes.core.input_checks import InputLimits, InputWatch
 from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
                                     Skipped, SocEstimate, SocTracker, TrackerConfig)
-from bhm_nodes.recordings.checks import InputLimits, InputWatch
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMPLE_PATH_PARAM,
                                   SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param,

@@ -23,8 +23,8 @@ from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
+from bhm_nodes.core.input_checks import InputCheckError, check_recording
 from bhm_nodes.core.tracker import Sample
-from bhm_nodes.recordings.checks import check_recording
 from bhm_nodes.recordings.recording import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC, TRUTH_TOPIC, Recording,
                           RecordingError, read_csv, read_recording, typestore)
 from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
@@ -265,7 +265,7 @@ def main(args: list[str] | None = None) -> int:
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         node.play()
-    except (ConfigError, RecordingError, ReplayStalled) as err:
+    except (ConfigError, RecordingError, InputCheckError, ReplayStalled) as err:
         logger.fatal(f'cannot replay: {err}')
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -31,10 +31,10 @@ from tqdm import tqdm
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
+from bhm_nodes.core.input_checks import InputLimits, check_recording
 from bhm_nodes.core.prognostics import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
 from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate, point_eod_s
-from bhm_nodes.recordings.checks import InputLimits, check_recording
 from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
 from bhm_nodes.config.share import packaged_battery_file
 

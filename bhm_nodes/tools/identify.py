@@ -23,13 +23,13 @@ from typing import Any
 import yaml
 
 from bhm_nodes.core.battery import BatteryFileError, load_battery
+from bhm_nodes.core.input_checks import InputLimits, check_recording
 from bhm_nodes.identify.hppc import (
     MODELS, OCV_MODELS, TAU_MODES, WINDOWS, IdentifyConfig, battery_document, fit_report,
     identify_hppc, validate)
 from bhm_nodes.identify.ocv_fit import slow_branch
 from bhm_nodes.identify.readers import FORMATS, read_test_file
 from bhm_nodes.identify.segment import HppcError, SegmentConfig
-from bhm_nodes.recordings.checks import InputLimits, check_recording
 from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, RecordingError
 from bhm_nodes.tools.cli import run_cli
 

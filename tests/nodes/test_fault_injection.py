@@ -5,11 +5,13 @@ and a flipped current sign.
 Every fault is refused and counted by kind in the diagnostics, or bridged; the SOC is back
 within 2 % of the truth after 60 s of good samples (stamps) and the node keeps estimating; the
 unit and sign faults make the diagnostics ERROR with the reason, which clears when the input is
-good again. The samples are a simulated flight of the packaged battery (10 Hz stamps, a load
-stepping every second, 5 Hz stamps), published in chunks, each once the last is answered.
+good again. The samples are a simulated flight of the packaged battery (5 Hz stamps, a load
+stepping every second), published in chunks, each once the last is answered. And
+sensor_replay refuses a recording whose current sign the voltage contradicts.
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -184,3 +186,15 @@ def test_every_fault_is_refused_or_bridged_and_the_estimate_recovers(
     feed.send(rows)
     diagnostics(probe, lambda d: d.get('input_problem') == '')
     assert procs.procs['estimator'].poll() is None
+
+
+def test_sensor_replay_refuses_a_recording_with_the_wrong_sign(procs: Processes,
+                                                               tmp_path: Path) -> None:
+    rows = Flight().fly(30.0)
+    csv = tmp_path / 'flipped.csv'
+    csv.write_text('time_s,voltage_v,current_a\n' + ''.join(
+        f'{t:.3f},{v:.5f},{-i:.5f}\n' for t, v, i, _ in rows), encoding='utf-8')
+    proc = procs.start('replay', 'sensor_replay', {'file': str(csv)})
+    assert proc.wait(timeout=30) == 1
+    log = procs.log('replay')
+    assert 'wrong current sign' in log and "parameter 'current_sign' discharge-negative" in log

@@ -8,7 +8,7 @@ import pytest
 
 from bhm_nodes.config.share import packaged_battery_file
 from bhm_nodes.core.battery import Battery, load_battery
-from bhm_nodes.recordings.checks import InputLimits, InputWatch, check_samples
+from bhm_nodes.core.input_checks import InputLimits, InputWatch, check_samples
 from bhm_nodes.tools.evaluate import main as evaluate_main
 from bhm_nodes.tools.identify import main as identify_main
 from tests.unit.fault_cases import flight

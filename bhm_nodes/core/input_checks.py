@@ -9,7 +9,8 @@ voltage steps against the current steps is negative with the discharge positive;
 positive slope, or a charging current while the voltage falls, means the sign is flipped.
 
 `check_samples` judges arrays and returns an `InputProblem` (one line naming the fix) or None;
-`check_recording` raises it as a `RecordingError`, which the tools report with exit code 2;
+`check_recording` raises it as an `InputCheckError` (a ValueError), which the tools report with
+exit code 2;
 `InputWatch` judges a live stream window by window, for the estimator node. See
 docs/design.md, Bad input.
 """
@@ -22,8 +23,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from bhm_nodes.recordings.recording import RecordingError
-
 # The highest plausible current, in C (as TrackerConfig.max_c_rate).
 MAX_C_RATE = 200.0
 # A recording that moves more charge than this many capacities has its time or current wrong.
@@ -31,6 +30,10 @@ MAX_CAPACITIES = 3.0
 # Voltage and current steps: enough of them, and correlated clearly enough, to judge the sign.
 MIN_STEPS = 20
 MIN_CORRELATION = 0.3
+
+
+class InputCheckError(ValueError):
+    """A recording whose order, units or current sign is wrong (one line naming the fix)."""
 
 
 @dataclass(frozen=True)
@@ -103,13 +106,13 @@ def check_samples(time_s: ArrayLike, voltage_v: ArrayLike, current_a: ArrayLike,
 def check_recording(recording: Any, limits: InputLimits = InputLimits(), *,
                     sign_option: str = '--current-sign',
                     current_sign: str | None = 'discharge-positive') -> None:
-    """Raise `RecordingError` (one line naming the fix) if `check_samples` finds a problem in a
+    """Raise `InputCheckError` (one line naming the fix) if `check_samples` finds a problem in a
     `Recording` (or anything with `time_s`, `voltage_v`, `current_a`)."""
     problem = check_samples(recording.time_s, recording.voltage_v, recording.current_a, limits,
                             sign_option=sign_option, current_sign=current_sign)
     if problem is not None:
         source = getattr(recording, 'source', '')
-        raise RecordingError(f'{source}: {problem.message}' if source else problem.message)
+        raise InputCheckError(f'{source}: {problem.message}' if source else problem.message)
 
 
 def _unit_factor(values: np.ndarray, low: float, high: float) -> float | None:
