@@ -36,6 +36,12 @@ class InputCheckError(ValueError):
     """A recording whose order, units or current sign is wrong (one line naming the fix)."""
 
 
+def battery_limits(battery: Any, max_c_rate: float = MAX_C_RATE) -> tuple[float, float, float]:
+    """`(lowest, highest plausible voltage V, highest plausible |current| A)` of a `Battery`:
+    what its `SocTracker` refuses samples beyond."""
+    return (0.5 * battery.v_eod_v, 1.25 * battery.v_max_v, max_c_rate * battery.capacity_ah)
+
+
 @dataclass(frozen=True)
 class InputLimits:
     """What a battery can give: plausible pack voltage (V), its working window (V), the
@@ -48,7 +54,7 @@ class InputLimits:
 
     @classmethod
     def of_battery(cls, battery: Any, *, max_c_rate: float = MAX_C_RATE) -> InputLimits:
-        """The limits of a `Battery` (the voltage range is the tracker's)."""
+        """The limits of a `Battery` (those of `battery_limits`)."""
         return cls.of_pack(v_eod_v=battery.v_eod_v, v_max_v=battery.v_max_v,
                            capacity_ah=battery.capacity_ah, max_c_rate=max_c_rate)
 
@@ -57,11 +63,23 @@ class InputLimits:
                 capacity_ah: float | None = None,
                 max_c_rate: float = MAX_C_RATE) -> InputLimits:
         """The limits of a pack known by its cut-off and full voltage and its capacity."""
-        known_v = v_eod_v is not None and v_max_v is not None
-        return cls(voltage_range_v=(0.5 * v_eod_v, 1.25 * v_max_v) if known_v else None,
-                   window_v=(0.95 * v_eod_v, 1.02 * v_max_v) if known_v else None,
-                   max_current_a=None if capacity_ah is None else max_c_rate * capacity_ah,
+        if v_eod_v is None or v_max_v is None:
+            return cls(max_current_a=None if capacity_ah is None else max_c_rate * capacity_ah,
+                       capacity_ah=capacity_ah)
+        pack = _Pack(v_eod_v, v_max_v, math.nan if capacity_ah is None else capacity_ah)
+        v_low, v_high, i_max = battery_limits(pack, max_c_rate)
+        return cls(voltage_range_v=(v_low, v_high), window_v=(0.95 * v_eod_v, 1.02 * v_max_v),
+                   max_current_a=None if capacity_ah is None else i_max,
                    capacity_ah=capacity_ah)
+
+
+@dataclass(frozen=True)
+class _Pack:
+    """What `battery_limits` reads of a battery."""
+
+    v_eod_v: float
+    v_max_v: float
+    capacity_ah: float
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from bhm_nodes.core import filter_kernels, tracker_kernel
 from bhm_nodes.core.battery import Battery
 from bhm_nodes.core.estimators import Estimator, StepResult, make_estimator
+from bhm_nodes.core.input_checks import battery_limits
 from bhm_nodes.models import BatteryModel
 
 try:
@@ -207,10 +208,9 @@ class SocTracker:
         self._scores = [0.0, 0.0]
         self._rival_until_s = -math.inf
         self.start_hypothesis = 'rested'
-        # Voltages beyond these cannot come from this battery: wrong unit or a broken sensor.
-        self._v_low = 0.5 * battery.v_eod_v
-        self._v_high = 1.25 * battery.v_max_v
-        self._i_max = config.max_c_rate * battery.capacity_ah
+        # Voltages and currents beyond these cannot come from this battery: a wrong unit or a
+        # broken sensor.
+        self._v_low, self._v_high, self._i_max = battery_limits(battery, config.max_c_rate)
         # A run of refused stamps that may be a new clock: (the last accepted stamp it follows,
         # its last stamp, its length).
         self._run = (math.nan, math.nan, 0)
