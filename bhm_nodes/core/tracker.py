@@ -337,7 +337,7 @@ class SocTracker:
         kind, reason = self._check(sample, state)
         if kind:
             if kind in (SKIP_JUMP, SKIP_BACKWARDS) and self._clock_moved(sample):
-                return self._reinitialize(sample, 0.0, (
+                return self._reinitialize(sample, after_gap=True, why=(
                     f'time stamps moved to {sample.t_s:.3f} s from {state[1]:.3f} s for '
                     f'{self.config.reanchor_samples} samples in a row: the clock re-anchored'))
             return Skipped(sample.t_s, reason, kind)
@@ -356,7 +356,7 @@ class SocTracker:
         dt, current, mean_current = tracker_kernel.begin(
             state, float(sample.t_s), float(sample.current_a))
         if dt > self.config.relax_s:
-            return self._reinitialize(sample, 0.0, (
+            return self._reinitialize(sample, after_gap=True, why=(
                 f'gap of {dt:.1f} s in the measurements (longer than relax_s '
                 f'{self.config.relax_s:g} s)'))
         self._mean_current = mean_current
@@ -375,26 +375,25 @@ class SocTracker:
         if flags & tracker_kernel.GAP:
             status, message = STATUS_WARN, f'gap of {dt:.1f} s in the measurements'
         if flags & tracker_kernel.DIVERGED:
-            return self._reinitialize(sample, self._mean_current, (
+            return self._reinitialize(sample, after_gap=False, why=(
                 f'filter diverged (innovation {self._nis:.0f}x its expected size)'))
         return self._estimate(sample, result.voltage_pred_v, result.innovation_v,
                               result.innovation_std_v, status, message)
 
-    def _reinitialize(self, sample: Sample, settled_current_a: float,
-                      why: str) -> SocEstimate:
+    def _reinitialize(self, sample: Sample, *, after_gap: bool, why: str) -> SocEstimate:
         """Restart the estimator from the voltage of `sample` (WARN, saying `why`).
 
-        After a divergence the polarization is taken as settled under `settled_current_a`, the
-        recent mean current. After a long gap or a new clock (`settled_current_a` 0) nothing is
-        known of the load in between: as at the first sample, the rested start is followed and,
-        under load, weighed against the settled one.
+        After a divergence the polarization is taken as settled under the recent mean current.
+        After a long gap or a new clock (`after_gap`) nothing is known of the load in between:
+        as at the first sample, the rested start is followed and, under load, weighed against
+        the one settled under the mean current before the gap.
         """
         self.reinitializations += 1
         self._rival = None
         self._run = (math.nan, math.nan, 0)
         x = state_from_voltage(self.model, sample.voltage_v, sample.current_a,
-                               settled_current_a=settled_current_a)
-        if settled_current_a == 0.0:
+                               settled_current_a=0.0 if after_gap else self._mean_current)
+        if after_gap:
             self._start_in_flight_hypothesis(sample, settled_current_a=self._mean_current)
             self._mean_current = sample.current_a
         soc0 = float(self.model.soc(x))
