@@ -15,6 +15,15 @@ others go to `on_sample`, which runs `process`, as the rclpy subscription does f
 the node keeps the loop told of its SOC level and the prognoser's warning, which the outputs
 carry. rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 
+The samples are checked before the filter (`SocTracker`: values finite, voltage and current
+within what the battery gives, stamps neither back nor far ahead; the refused ones counted by
+kind in the diagnostics), and windows of the stream are checked for what no single sample
+shows (`bhm_nodes.core.input_checks.InputWatch`: currents in mA, voltages in mV, stamps in
+ms, samples in reverse order, a current sign the voltage contradicts): the diagnostics are
+then ERROR with the reason. On `rcl` the watch reads the sample loop's buffer of every sample's
+numbers (`recent()`) on a timer of the executor, so that the fast path's samples need no
+Python call.
+
 `input_location` selects one battery of a topic that carries several (MAVROS's
 `/mavros/battery`, with `location` 'id0', 'id1', ...): only the BatteryStates whose `location`
 equals it are samples; the others are counted (`samples_other_location`) and dropped before the
@@ -37,6 +46,7 @@ from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.alerts import Level, LevelWithHysteresis
 from bhm_nodes.core.alerts import Thresholds
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
+from bhm_nodes.core.input_checks import InputLimits, InputWatch
 from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
                                     Skipped, SocEstimate, SocTracker, TrackerConfig)
 from bhm_nodes.ros import conversions as conv
@@ -46,6 +56,8 @@ from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMP
                                   check_sample_path, declare, load_sample_loop, qos_numbers,
                                   node_arguments, run_node)
 
+# How often the input watch reads the C sample loop's buffer (s): 200 samples at 400 Hz.
+WATCH_PERIOD_S = 0.5
 # The diagnostics key counting each kind of skipped sample: skipped_non_finite, ...
 SKIP_KEYS = {kind: 'skipped_' + kind.replace(' ', '_').replace('-', '_') for kind in SKIP_KINDS}
 
@@ -56,6 +68,12 @@ PARAMS = (
           -1.0, 1.0),
     Param('battery_id', '', "battery id for frame_id and diagnostics; '' = the namespace"),
     Param('max_gap_s', 5.0, 'a gap between samples longer than this is reported (s)', 0.01, 3600.0),
+    Param('max_c_rate', 200.0, 'a current above this many times the capacity (A per Ah) is '
+          'refused as implausible', 1.0, 100000.0),
+    Param('max_jump_s', 600.0, 'a stamp further ahead of the last than this is refused, until '
+          'a steady run of such stamps re-anchors the clock (s)', 0.01, 1.0e9),
+    Param('relax_s', 300.0, 'after a gap longer than this the estimator restarts from the '
+          'voltage (s)', 0.01, 1.0e9),
     Param('silence_timeout_s', 3.0, 'no sample for this long (wall time) is reported (s)',
           0.1, 3600.0),
     Param('diagnostics_period_s', 1.0, 'period of /diagnostics (s, wall time)', 0.05, 60.0),
@@ -84,9 +102,15 @@ class EstimatorNode(Node):
         initial = None if p['initial_soc'] < 0 else p['initial_soc']
         try:
             self.tracker = SocTracker(self.battery, TrackerConfig(
-                estimator=p['estimator'], initial_soc=initial, max_gap_s=p['max_gap_s']))
-        except ValueError as err:   # an estimator that does not fit the battery's model
-            raise ConfigError(f"parameter 'estimator': {err}") from err
+                estimator=p['estimator'], initial_soc=initial, max_gap_s=p['max_gap_s'],
+                max_c_rate=p['max_c_rate'], max_jump_s=p['max_jump_s'], relax_s=p['relax_s']))
+        except ValueError as err:
+            raise ConfigError(str(err)) from err
+        self.input_watch = InputWatch(
+            InputLimits.of_battery(self.battery, max_c_rate=p['max_c_rate']),
+            sign_fix='the publisher has it flipped: a BatteryState current is negative when '
+                     'discharging', max_step_s=p['max_gap_s'])
+        self.input_problem = ''
         try:
             self.soc_level = LevelWithHysteresis(Thresholds(
                 p['soc_warn'], p['soc_critical'], p['soc_hysteresis']))
@@ -157,7 +181,28 @@ class EstimatorNode(Node):
             loop.set_rul_warning(0, -math.inf)
             self.fast_core = core
         self.sample_loop = loop
+        self.create_timer(WATCH_PERIOD_S, self._watch_recent)
         loop.start()
+
+    def _watch_recent(self) -> None:
+        """Give the input watch the samples the loop took since the last call (rcl)."""
+        data, lost = self.sample_loop.recent()
+        if lost:   # the buffer overflowed: the stream the watch sees has a hole
+            self.input_watch.restart()
+        for t_s, voltage_v, current_a in np.frombuffer(data).reshape(-1, 3).tolist():
+            self._watch(t_s, voltage_v, conv.DISCHARGE_SIGN * current_a)
+
+    def _watch(self, t_s: float, voltage_v: float, current_a: float) -> None:
+        """Give the input watch one sample; say what a judged window showed."""
+        if not self.input_watch.add(t_s, voltage_v, current_a):
+            return
+        problem = self.input_watch.problem
+        text = '' if problem is None else problem.message
+        if text and text != self.input_problem:
+            self.get_logger().error(f'input: {text}')
+        elif self.input_problem and not text:
+            self.get_logger().info('input: the last window of samples is plausible again')
+        self.input_problem = text
 
     def n_fast(self) -> int:
         """Samples the loop's fast path took (not counted in `n_used`)."""
@@ -189,6 +234,8 @@ class EstimatorNode(Node):
         """Every sample of both sample paths: the estimate to publish, or None (a warning,
         throttled per kind of problem, says why the sample was not used)."""
         try:
+            if self.sample_loop is None:   # rcl: from the loop's buffer (_watch_recent)
+                self._watch(sample.t_s, sample.voltage_v, sample.current_a)
             result = self.tracker.update(sample)
             if isinstance(result, Skipped):
                 self.n_skipped += 1
@@ -289,8 +336,11 @@ class EstimatorNode(Node):
             values.update(input_location=self.input_location, sample_path='rclpy',
                           samples_other_location=str(self.n_other_location))
         newly_skipped = self.skipped_since_report(self.n_skipped)
+        values.update(input_problem=self.input_problem,
+                      input_windows_judged=str(self.input_watch.judged))
         if self.last is None:
-            status, message = STATUS_WARN, 'no valid sample yet'
+            status, message = ((STATUS_ERROR, f'input: {self.input_problem}')
+                               if self.input_problem else (STATUS_WARN, 'no valid sample yet'))
         else:
             age = time.monotonic() - self.last_wall
             values.update(soc=f'{self.last.soc:.4f}', soc_std=f'{self.last.soc_std:.4f}',
@@ -313,6 +363,8 @@ class EstimatorNode(Node):
             if newly_skipped and status == STATUS_OK:
                 status, message = STATUS_WARN, (f'{newly_skipped} samples skipped since the '
                                                 f'last report: {self.last_skip}')
+            if self.input_problem:
+                status, message = STATUS_ERROR, f'input: {self.input_problem}'
             if age > self.silence_timeout_s:
                 status, message = STATUS_ERROR, f'no battery/state for {age:.1f} s'
         array = DiagnosticArray()

@@ -27,6 +27,7 @@ import numpy as np
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
+from bhm_nodes.core.input_checks import InputLimits, check_recording
 from bhm_nodes.prognosis import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
 from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate, point_eod_s
@@ -230,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
                                    current_sign=args.current_sign, instance=args.instance)
         for warning in recording.warnings:
             print(f'bhm-evaluate: warning: {warning}', file=sys.stderr)
+        check_recording(recording, InputLimits.of_battery(battery),
+                        current_sign=args.current_sign)
         plan = load_flight_plan(args.flight_plan) if args.flight_plan else None
         base = EvaluationConfig(
             tracker=TrackerConfig(estimator=args.estimator, initial_soc=args.initial_soc),

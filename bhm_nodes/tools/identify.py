@@ -21,6 +21,7 @@ from pathlib import Path
 
 from bhm_nodes.core.battery import BatteryFileError, load_battery, write_battery_file
 from bhm_nodes.identify.battery_file import battery_document
+from bhm_nodes.core.input_checks import InputLimits, check_recording
 from bhm_nodes.identify.hppc import (
     MODELS, OCV_MODELS, TAU_MODES, WINDOWS, IdentifyConfig, identify_hppc)
 from bhm_nodes.identify.ocv_fit import slow_branch
@@ -131,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
     record = read_test_file(args.hppc_file, file_format=args.file_format,
                             current_sign=args.current_sign, topic=args.topic,
                             instance=args.instance)
+    check_recording(record, InputLimits.of_pack(capacity_ah=args.capacity_ah),
+                    current_sign=args.current_sign)
     shape = None
     if args.ocv_file is not None:
         ocv_record = read_test_file(args.ocv_file, file_format=args.ocv_format,
