@@ -246,8 +246,8 @@ def _ocv(section: Any, series: int) -> OcvCurve:
     kind = choice(mapping(section, 'ocv'), 'type', 'ocv', ('polynomial', 'table'))
     reject_unknown(section, ('type', 'level') + (('coefficients',) if kind == 'polynomial'
                                                  else ('soc', 'voltage_v')), 'ocv')
-    scale = float(series) if choice(section, 'level', 'ocv', LEVELS, default='cell') == 'cell' \
-        else 1.0
+    level = choice(section, 'level', 'ocv', LEVELS, default='cell')
+    scale = float(series) if level == 'cell' else 1.0
     try:
         if kind == 'polynomial':
             return PolynomialOcv(numbers(section, 'coefficients', 'ocv'), scale=scale)

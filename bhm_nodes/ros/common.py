@@ -9,6 +9,7 @@ configuration error ends the node at start-up with one clear fatal line and exit
 """
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 import time
@@ -113,11 +114,26 @@ WARNING_PARAMS = (
 # Parameters rclpy itself declares, or declares on use (QoS overrides of a publisher).
 _ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 _ROS_PREFIXES = ('qos_overrides.',)
+# The node modules, by executable: a params file's `/**:` section may be shared by several.
+NODE_MODULES = {'estimator': 'estimator_node', 'prognoser': 'prognoser_node',
+                'sensor_replay': 'sensor_replay', 'recorder': 'recorder',
+                'aircraft_summary': 'aircraft_summary', 'mavlink_bridge': 'mavlink_bridge'}
+
+
+def _owners(name: str) -> list[str]:
+    """The bhm nodes that declare a parameter `name` (their modules imported on this rare path)."""
+    owners = []
+    for node, module in NODE_MODULES.items():
+        params = getattr(importlib.import_module(f'bhm_nodes.ros.{module}'), 'PARAMS', ())
+        if any(p.name == name for p in params):
+            owners.append(node)
+    return owners
 
 
 def check_undeclared(node: Node) -> None:
-    """Refuse the parameters given to `node` (params files for its name or `/**`, `-p`) that it
-    has not declared, naming the nearest declared one; ConfigError."""
+    """Refuse a parameter given to `node` (a params file's section for its name or `/**`, `-p`)
+    that no bhm node declares, naming the nearest one `node` declares; ConfigError. One that
+    another bhm node declares (a shared `/**` section) is ignored with one warning line."""
     # rclpy has no public listing of the values it was given: they are kept in
     # `_parameter_overrides` (params files and -p, already filtered to this node's name).
     given = getattr(node, '_parameter_overrides', {})
@@ -125,6 +141,12 @@ def check_undeclared(node: Node) -> None:
     for name in given:
         if (name in declared or name in _ROS_PARAMETERS
                 or any(name.startswith(prefix) for prefix in _ROS_PREFIXES)):
+            continue
+        owners = _owners(name)
+        if owners:
+            node.get_logger().warning(
+                f'parameter {name!r} is not one of this node\'s (it is {", ".join(owners)}\'s): '
+                'ignored')
             continue
         own = sorted(d for d in declared if d not in _ROS_PARAMETERS)
         guess = nearest(name, own)
