@@ -6,6 +6,11 @@ formats: a CSV with a header row holding at least `time_s, voltage_v, current_a`
 directory, a `.mcap` or a `.db3` file) with `sensor_msgs/BatteryState` on a topic. Bag I/O uses
 `rosbags`; the bhm_msgs types are registered from the `.msg` files of `msg_schemas/`. It also
 reads PX4 ULog and ArduPilot DataFlash flight logs, through `bhm_nodes.recordings`.
+
+`iter_recording(path)` reads a CSV or a bag incrementally, as `Recording` chunks of at most
+`CHUNK_ROWS` rows, so a long recording is processed in bounded memory; `read_recording` joins
+the chunks. A bag whose recorder was killed is read from its MCAP records
+(`bhm_nodes.recordings.bags`), with a warning.
 """
 from __future__ import annotations
 
@@ -19,11 +24,11 @@ from typing import Any, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from bhm_nodes.core.tracker import Sample
+from bhm_nodes.recordings.bags import BagReader
 
 FloatArray = NDArray[np.float64]
 
@@ -32,6 +37,8 @@ DEFAULT_TOPIC = '/battery/state'
 TRUTH_TOPIC = '/truth/battery_state'
 REQUIRED_COLUMNS = ('time_s', 'voltage_v', 'current_a')
 CURRENT_SIGNS = ('discharge-positive', 'discharge-negative')
+# Rows per chunk of `iter_recording`: a few megabytes of arrays, many samples per Python call.
+CHUNK_ROWS = 65536
 
 
 class RecordingError(ValueError):
@@ -52,6 +59,24 @@ class Recording:
 
     def __len__(self) -> int:
         return len(self.time_s)
+
+    @classmethod
+    def join(cls, chunks: list[Recording]) -> Recording:
+        """One recording of the chunks of `iter_recording`, in order."""
+        if len(chunks) == 1:
+            return chunks[0]
+
+        def column(name: str) -> FloatArray | None:
+            parts = [getattr(c, name) for c in chunks]
+            if all(part is None for part in parts):
+                return None
+            return np.concatenate([np.full(len(c), math.nan) if part is None else part
+                                   for c, part in zip(chunks, parts)])
+        return cls(time_s=np.concatenate([c.time_s for c in chunks]),
+                   voltage_v=np.concatenate([c.voltage_v for c in chunks]),
+                   current_a=np.concatenate([c.current_a for c in chunks]),
+                   temperature_c=column('temperature_c'), soc_true=column('soc_true'),
+                   source=chunks[0].source, warnings=[w for c in chunks for w in c.warnings])
 
     def samples(self) -> Iterator[Sample]:
         """Yield the recording as samples, in file order (bad ones included: the tracker judges)."""
@@ -89,6 +114,43 @@ def _is_bag(path: Path) -> bool:
     return path.is_dir() or path.suffix in ('.mcap', '.db3')
 
 
+def _check_options(file: Path, current_sign: str) -> None:
+    if not file.exists():
+        msg = f'recording {str(file)!r} does not exist'
+        raise RecordingError(msg)
+    if current_sign not in CURRENT_SIGNS:
+        msg = f'current_sign must be one of {CURRENT_SIGNS}, got {current_sign!r}'
+        raise RecordingError(msg)
+
+
+def iter_recording(path: str | Path, *, topic: str = DEFAULT_TOPIC,
+                   current_sign: str = 'discharge-positive', instance: int = 0,
+                   chunk_rows: int = CHUNK_ROWS) -> Iterator[Recording]:
+    """Read a CSV, a bag or a flight log as `Recording` chunks of at most `chunk_rows` rows.
+
+    The options are those of `read_recording`. A CSV or a bag is read incrementally; a flight
+    log is decoded whole (its decoders need the whole file) and comes as one chunk. Warnings
+    (a recovered bag) come in the chunks' `warnings`. Errors are raised when met: a bad cell
+    after the chunks before it.
+    """
+    from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
+
+    file = Path(path)
+    _check_options(file, current_sign)
+    kind = detect_log_format(file)
+    if kind is not None:
+        yield read_flight_log(file, instance=instance, kind=kind)
+        return
+    if instance != 0:
+        msg = (f'{file}: battery instance {instance} asked for, but a CSV or a bag holds one '
+               'battery (instance 0); the instance selects a battery in a flight log')
+        raise RecordingError(msg)
+    if _is_bag(file):
+        yield from iter_bag(file, topic=topic, chunk_rows=chunk_rows)
+    else:
+        yield from iter_csv(file, current_sign=current_sign, chunk_rows=chunk_rows)
+
+
 def read_recording(path: str | Path, *, topic: str = DEFAULT_TOPIC,
                    current_sign: str = 'discharge-positive', instance: int = 0) -> Recording:
     """Read a CSV, a bag or a flight log into a `Recording` (see the module docstring).
@@ -98,29 +160,20 @@ def read_recording(path: str | Path, *, topic: str = DEFAULT_TOPIC,
     the battery of a PX4 ULog or ArduPilot DataFlash log (`bhm_nodes.recordings`), recognised
     from the file's first bytes; a CSV or a bag holds one battery, instance 0.
     """
-    from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
-
-    file = Path(path)
-    if not file.exists():
-        msg = f'recording {str(file)!r} does not exist'
-        raise RecordingError(msg)
-    if current_sign not in CURRENT_SIGNS:
-        msg = f'current_sign must be one of {CURRENT_SIGNS}, got {current_sign!r}'
-        raise RecordingError(msg)
-    kind = detect_log_format(file)
-    if kind is not None:
-        return read_flight_log(file, instance=instance, kind=kind)
-    if instance != 0:
-        msg = (f'{file}: battery instance {instance} asked for, but a CSV or a bag holds one '
-               'battery (instance 0); the instance selects a battery in a flight log')
-        raise RecordingError(msg)
-    if _is_bag(file):
-        return read_bag(file, topic=topic)
-    return read_csv(file, current_sign=current_sign)
+    return Recording.join(list(iter_recording(path, topic=topic, current_sign=current_sign,
+                                              instance=instance)))
 
 
 def read_csv(path: Path, *, current_sign: str = 'discharge-positive') -> Recording:
     """Read a CSV time series; every non-numeric cell is reported with its line number."""
+    return Recording.join(list(iter_csv(path, current_sign=current_sign)))
+
+
+def iter_csv(path: Path, *, current_sign: str = 'discharge-positive',
+             chunk_rows: int = CHUNK_ROWS) -> Iterator[Recording]:
+    """`read_csv` in chunks of at most `chunk_rows` rows."""
+    sign = -1.0 if current_sign == 'discharge-negative' else 1.0
+    n_rows = 0
     try:
         with path.open(newline='', encoding='utf-8') as handle:
             reader = csv.reader(handle)
@@ -133,30 +186,42 @@ def read_csv(path: Path, *, current_sign: str = 'discharge-positive') -> Recordi
                 raise RecordingError(msg)
             wanted = list(REQUIRED_COLUMNS) + [c for c in ('temperature_c', 'soc_true')
                                                if c in header]
-            index = {c: header.index(c) for c in wanted}
-            columns: dict[str, list[float]] = {c: [] for c in wanted}
+            index = [(c, header.index(c)) for c in wanted]
+            block = np.empty((chunk_rows, len(wanted)))
+            n = 0
             for line_no, row in enumerate(reader, start=2):
                 if not row or all(not cell.strip() for cell in row):
                     continue
-                for name, col in index.items():
+                for j, (name, col) in enumerate(index):
                     try:
-                        columns[name].append(float(row[col]))
+                        block[n, j] = float(row[col])
                     except (IndexError, ValueError) as err:
                         cell = row[col] if col < len(row) else '<missing>'
                         msg = f'{path}:{line_no}: column {name} is not a number: {cell!r}'
                         raise RecordingError(msg) from err
+                n += 1
+                if n == chunk_rows:
+                    yield _csv_chunk(block, wanted, sign, path)
+                    n_rows += n
+                    block = np.empty((chunk_rows, len(wanted)))
+                    n = 0
+            if n or not n_rows:
+                n_rows += n
+                if not n_rows:
+                    msg = f'{path}: no data rows after the header'
+                    raise RecordingError(msg)
+                yield _csv_chunk(block[:n], wanted, sign, path)
     except (OSError, UnicodeDecodeError) as err:
         msg = f'cannot read CSV {str(path)!r}: {err}'
         raise RecordingError(msg) from err
-    if not columns['time_s']:
-        msg = f'{path}: no data rows after the header'
-        raise RecordingError(msg)
-    sign = -1.0 if current_sign == 'discharge-negative' else 1.0
-    arrays = {k: np.asarray(v, dtype=float) for k, v in columns.items()}
-    return Recording(
-        time_s=arrays['time_s'], voltage_v=arrays['voltage_v'],
-        current_a=sign * arrays['current_a'], temperature_c=arrays.get('temperature_c'),
-        soc_true=arrays.get('soc_true'), source=str(path))
+
+
+def _csv_chunk(block: FloatArray, names: list[str], sign: float, path: Path) -> Recording:
+    columns = {name: block[:, j].copy() for j, name in enumerate(names)}
+    return Recording(time_s=columns['time_s'], voltage_v=columns['voltage_v'],
+                     current_a=sign * columns['current_a'],
+                     temperature_c=columns.get('temperature_c'),
+                     soc_true=columns.get('soc_true'), source=str(path))
 
 
 def stamp_to_s(stamp: Any) -> float:
@@ -164,45 +229,93 @@ def stamp_to_s(stamp: Any) -> float:
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
-def _battery_messages(reader: AnyReader, topic: str) -> Iterator[tuple[int, Any]]:
-    conns = [c for c in reader.connections if c.topic == topic]
-    for conn, log_ns, raw in reader.messages(connections=conns):
-        yield log_ns, reader.deserialize(raw, conn.msgtype)
-
-
 def read_bag(path: Path, *, topic: str = DEFAULT_TOPIC) -> Recording:
     """Read `BatteryState` messages on `topic` (and the truth topic, if any) from a bag."""
+    return Recording.join(list(iter_bag(path, topic=topic)))
+
+
+def check_bag_topic(reader: BagReader, topic: str, *, after: bool = False) -> None:
+    """Raise a `RecordingError` naming the bag's topics if `topic` is not `BatteryState` in it.
+
+    Checked on opening a finished bag; for a recovered one, `after` reading its messages.
+    """
+    if reader.topics_known == after:
+        return
+    topics = reader.topics
+    if topic not in topics:
+        where = (f'{reader.recovered}: no complete record' if reader.recovered
+                 else f'{reader.path}:')
+        msg = (f'{where} no topic {topic!r}; the bag has '
+               f'{", ".join(f"{t} ({m})" for t, m in topics.items()) or "no topics"}')
+        raise RecordingError(msg)
+    if topics[topic] != BATTERY_STATE:
+        msg = f'{reader.path}: topic {topic!r} carries {topics[topic]}, expected {BATTERY_STATE}'
+        raise RecordingError(msg)
+
+
+# Battery rows held back from a chunk: the truth message of a row may follow it in the bag.
+_TRUTH_LAG_ROWS = 64
+
+
+def iter_bag(path: Path, *, topic: str = DEFAULT_TOPIC,
+             chunk_rows: int = CHUNK_ROWS) -> Iterator[Recording]:
+    """`read_bag` in chunks of at most `chunk_rows` rows.
+
+    The truth of a row is the truth message with the same stamp, wherever it is in the bag
+    within `_TRUTH_LAG_ROWS` rows of the row.
+    """
+    chunk_rows = max(chunk_rows, 1)
+    n_rows = 0
     try:
-        with AnyReader([path], default_typestore=typestore()) as reader:
-            topics = {c.topic: c.msgtype for c in reader.connections}
-            if topic not in topics:
-                msg = (f'{path}: no topic {topic!r}; the bag has '
-                       f'{", ".join(f"{t} ({m})" for t, m in topics.items()) or "no topics"}')
-                raise RecordingError(msg)
-            if topics[topic] != BATTERY_STATE:
-                msg = f'{path}: topic {topic!r} carries {topics[topic]}, expected {BATTERY_STATE}'
-                raise RecordingError(msg)
-            rows = []
-            for log_ns, m in _battery_messages(reader, topic):
+        with BagReader(path, store=typestore()) as reader:
+            check_bag_topic(reader, topic)
+
+            def truth_of_chunk() -> dict[float, float] | None:
+                return truth if reader.topics.get(TRUTH_TOPIC) == BATTERY_STATE else None
+            rows: list[tuple[float, float, float, float]] = []
+            truth: dict[float, float] = {}
+            # An unfinished bag's topics are known as they come: ask for the truth anyway.
+            wanted = ((topic, TRUTH_TOPIC) if reader.topics.get(TRUTH_TOPIC, BATTERY_STATE)
+                      == BATTERY_STATE else (topic,))
+            for name, log_ns, m in reader.messages(wanted):
                 t = stamp_to_s(m.header.stamp)
+                if name == TRUTH_TOPIC and name != topic:
+                    truth[t] = float(m.percentage)
+                    continue
                 if t == 0.0:
                     t = log_ns * 1e-9
                 rows.append((t, m.voltage, -m.current, m.temperature))
-            truth: dict[float, float] = {}
-            if TRUTH_TOPIC in topics and topics[TRUTH_TOPIC] == BATTERY_STATE:
-                for _, m in _battery_messages(reader, TRUTH_TOPIC):
-                    truth[stamp_to_s(m.header.stamp)] = float(m.percentage)
+                if len(rows) >= chunk_rows + _TRUTH_LAG_ROWS:
+                    chunk, rows = rows[:chunk_rows], rows[chunk_rows:]
+                    n_rows += len(chunk)
+                    yield _bag_chunk(chunk, truth_of_chunk(), path)
+            check_bag_topic(reader, topic, after=True)
+            n_rows += len(rows)
+            if not n_rows:
+                msg = f'{reader.recovered or path}: topic {topic!r} has no messages'
+                raise RecordingError(msg)
+            while rows:
+                chunk, rows = rows[:chunk_rows], rows[chunk_rows:]
+                last = _bag_chunk(chunk, truth_of_chunk(), path)
+                if not rows and reader.recovered:
+                    last.warnings.append(f'{reader.recovered}; the last sample at '
+                                         f'{last.time_s[-1]:.3f} s')
+                yield last
     except RecordingError:
         raise
     except Exception as err:  # rosbags raises many types for a damaged file
         msg = f'cannot read bag {str(path)!r}: {type(err).__name__}: {err}'
         raise RecordingError(msg) from err
-    if not rows:
-        msg = f'{path}: topic {topic!r} has no messages'
-        raise RecordingError(msg)
+
+
+def _bag_chunk(rows: list[tuple[float, float, float, float]],
+               truth: dict[float, float] | None, path: Path) -> Recording:
     data = np.asarray(rows, dtype=float)
     soc_true = None
-    if truth:
-        soc_true = np.array([truth.get(t, math.nan) for t in data[:, 0]])
+    if truth is not None:
+        soc_true = np.array([truth.pop(t, math.nan) for t in data[:, 0]])
+        # Truth older than this chunk has no row left to match.
+        for t in [t for t in truth if t < data[-1, 0]]:
+            del truth[t]
     return Recording(time_s=data[:, 0], voltage_v=data[:, 1], current_a=data[:, 2],
                      temperature_c=data[:, 3], soc_true=soc_true, source=str(path))

@@ -88,9 +88,32 @@ def test_corrupt_bag_gets_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(RecordingError, match='cannot read bag'):
         read_recording(bag)
     truncated = tmp_path / 'truncated.mcap'
-    truncated.write_bytes(data[: len(data) // 3])
-    with pytest.raises(RecordingError, match='cannot read bag'):
+    truncated.write_bytes(data[: len(data) // 3])   # inside the first chunk: nothing complete
+    with pytest.raises(RecordingError, match="unfinished bag .*no complete record no topic"):
         read_recording(truncated)
+
+
+def test_unfinished_bag_is_read_up_to_its_last_complete_chunk(tmp_path: Path) -> None:
+    """A recorder killed leaves no metadata.yaml and an MCAP without summary: read what it
+    flushed, say so once."""
+    ref = read_recording(sample_bag())
+    data = next(sample_bag().glob('*.mcap')).read_bytes()
+    bag = tmp_path / 'killed'
+    bag.mkdir()
+    (bag / 'killed.mcap').write_bytes(data[: 2 * len(data) // 3])   # in the second chunk
+    rec = read_recording(bag)
+    assert 0 < len(rec) < len(ref)
+    assert rec.voltage_v.tolist() == ref.voltage_v[:len(rec)].tolist()
+    assert rec.soc_true is not None and rec.soc_true.tolist() == ref.soc_true[:len(rec)].tolist()
+    assert len(rec.warnings) == 1
+    assert 'unfinished bag (no metadata.yaml, an MCAP without its summary)' in rec.warnings[0]
+    assert 'dropped' in rec.warnings[0]
+    # A finished MCAP whose metadata.yaml is missing reads whole.
+    whole = tmp_path / 'no_metadata'
+    whole.mkdir()
+    (whole / 'no_metadata.mcap').write_bytes(data)
+    rec = read_recording(whole)
+    assert len(rec) == len(ref) and rec.warnings == []
 
 
 def test_sqlite3_bag_reads_like_the_mcap_one(tmp_path: Path) -> None:
