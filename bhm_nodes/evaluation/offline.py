@@ -1,8 +1,9 @@
 """Offline evaluation of a recording: the nodes' core run over a whole file.
 
 `evaluate(recording, battery, config)` runs `SocTracker` and `Prognoser` over the samples in
-order, exactly as the estimator and prognoser nodes do (the prognoser at time t sees only data up
-to t), and computes the accuracy metrics (SOC and voltage RMSE, EOD and RUL errors at lambda),
+order (of a `Recording`, or of its chunks as `iter_recording` reads them, in bounded memory),
+exactly as the estimator and prognoser nodes do (the prognoser at time t sees only data up to
+t), and computes the accuracy metrics (SOC and voltage RMSE, EOD and RUL errors at lambda),
 and per prediction method the prognostic metrics (`metrics`: alpha-lambda accuracy,
 prognostic horizon, relative accuracy, calibration) under `metrics['prognostics']`. No ROS.
 Definitions: docs/equations.md, Accuracy and prognostic metrics; the keys of `metrics.json`:
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,19 +41,66 @@ class EvaluationConfig:
             raise ValueError(msg)
 
 
+class EstimateSink(Protocol):
+    """Where `evaluate` hands every estimate as it is made (the estimates CSV of bhm-evaluate)."""
+
+    def begin(self, t0_s: float, state_names: tuple[str, ...]) -> None:
+        """Before the first estimate: its time, and the names of the filter state."""
+
+    def add(self, estimate: SocEstimate, soc_true: float) -> None:
+        """One estimate and the true SOC at its sample (NaN if unknown)."""
+
+
+@dataclass
+class EstimateSeries:
+    """The estimates thinned to at most `limit` points, evenly in sample order (for plots).
+
+    Every `stride`-th estimate is kept; when `limit` is passed, every other kept point goes
+    and the stride doubles, so a long recording is drawn from a bounded number of points.
+    """
+
+    limit: int = 20000
+    stride: int = 1
+    t_s: list[float] = field(default_factory=list)
+    soc: list[float] = field(default_factory=list)
+    soc_std: list[float] = field(default_factory=list)
+    soc_true: list[float] = field(default_factory=list)
+    _seen: int = 0
+
+    def add(self, estimate: SocEstimate, soc_true: float) -> None:
+        """Offer one estimate (kept if it falls on the stride)."""
+        self._seen += 1
+        if (self._seen - 1) % self.stride:
+            return
+        self.t_s.append(estimate.t_s)
+        self.soc.append(estimate.soc)
+        self.soc_std.append(estimate.soc_std)
+        self.soc_true.append(soc_true)
+        if len(self.t_s) > self.limit:
+            for column in (self.t_s, self.soc, self.soc_std, self.soc_true):
+                del column[1::2]
+            self.stride *= 2
+
+    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """`(t_s, soc, soc_std, soc_true)` as arrays."""
+        return (np.array(self.t_s), np.array(self.soc), np.array(self.soc_std),
+                np.array(self.soc_true))
+
+
 @dataclass
 class Evaluation:
     """Estimates and predictions over a recording, with their metrics."""
 
     t0_s: float
-    estimates: list[SocEstimate]
-    soc_true: FloatArray               # per estimate, NaN where unknown
+    estimates: list[SocEstimate]       # empty unless kept (`evaluate`'s keep_estimates)
+    soc_true: FloatArray               # per kept estimate, NaN where unknown
     predictions: list[EodPrediction]
-    skipped: list[tuple[float, str]]
+    skipped: list[tuple[float, str]]   # the first MAX_SKIPPED_LISTED (metrics: how many)
     eod_true_s: float                  # from t0; NaN when the recording never reaches the cut-off
     v_eod_v: float
     metrics: dict[str, Any]
     state_names: tuple[str, ...] = ()   # of the filtered model (a joint estimator adds r0_scale)
+    series: EstimateSeries = field(default_factory=EstimateSeries)
 
 
 def point_eod_s(prediction: EodPrediction) -> float:
@@ -126,52 +174,108 @@ def prognostic_summary(predictions: list[EodPrediction], method: str, *, t0_s: f
     }
 
 
-def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *,
-             progress: Callable[[int], None] | None = None) -> Evaluation:
-    """Run the estimator and the prognoser over `recording`; `progress(n)` per 1000 samples."""
+class _Errors:
+    """Running RMSE and largest absolute error over the pairs where both are finite."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.sum_sq = 0.0
+        self.max_abs = 0.0
+
+    def add(self, estimate: float, truth: float) -> None:
+        d = estimate - truth
+        if math.isfinite(d):
+            self.n += 1
+            self.sum_sq += d * d
+            self.max_abs = max(self.max_abs, abs(d))
+
+    def rmse(self) -> float | None:
+        return math.sqrt(self.sum_sq / self.n) if self.n else None
+
+    def largest(self) -> float | None:
+        return self.max_abs if self.n else None
+
+
+# Skipped samples listed in an Evaluation (all are counted): the first ones tell the story.
+MAX_SKIPPED_LISTED = 1000
+
+
+def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
+             config: EvaluationConfig, *, progress: Callable[[int], None] | None = None,
+             sink: EstimateSink | None = None, keep_estimates: bool = True,
+             series_points: int = 20000) -> Evaluation:
+    """Run the estimator and the prognoser over `recording`; `progress(n)` per 1000 samples.
+
+    `recording` is a `Recording` or its chunks in order (`iter_recording`): the samples are
+    processed as they come, so memory stays bounded when the estimates go to `sink` and are not
+    kept (`keep_estimates=False`; `Evaluation.estimates` and `soc_true` are then empty). The
+    metrics are accumulated as the estimates come; `Evaluation.series` holds at most
+    `series_points` of them for plots; the predictions (one per method and period) are kept.
+    """
+    chunks = [recording] if isinstance(recording, Recording) else recording
     tracker = SocTracker(battery, config.tracker)
     prognoser = Prognoser(battery, config.prognoser)
+    v_eod = prognoser.v_eod_v
     estimates: list[SocEstimate] = []
     truth: list[float] = []
     predictions: list[EodPrediction] = []
     skipped: list[tuple[float, str]] = []
-    soc_true = recording.soc_true
-    for k, sample in enumerate(recording.samples()):
-        result = tracker.update(sample)
-        if isinstance(result, SocEstimate):
-            estimates.append(result)
-            truth.append(float(soc_true[k]) if soc_true is not None else math.nan)
-            predictions.extend(prognoser.update(result))
-        else:
-            skipped.append((result.t_s, result.reason))
-        if progress is not None and k % 1000 == 999:
-            progress(1000)
+    series = EstimateSeries(limit=series_points)
+    soc_errors, voltage_errors = _Errors(), _Errors()
+    n_samples = n_estimates = n_skipped = 0
+    t0 = eod_true = math.nan
+    last: SocEstimate | None = None
+    last_truth = math.nan
+    source = ''
+    for chunk in chunks:
+        source = source or chunk.source
+        soc_true = chunk.soc_true
+        for k, sample in enumerate(chunk.samples()):
+            result = tracker.update(sample)
+            if isinstance(result, SocEstimate):
+                last_truth = float(soc_true[k]) if soc_true is not None else math.nan
+                if last is None:
+                    t0 = result.t_s
+                    if sink is not None:
+                        sink.begin(t0, tracker.model.state_names)
+                last = result
+                n_estimates += 1
+                soc_errors.add(result.soc, last_truth)
+                voltage_errors.add(result.voltage_pred_v, result.voltage_v)
+                if result.voltage_v <= v_eod and math.isnan(eod_true):
+                    eod_true = result.t_s - t0
+                series.add(result, last_truth)
+                if sink is not None:
+                    sink.add(result, last_truth)
+                if keep_estimates:
+                    estimates.append(result)
+                    truth.append(last_truth)
+                predictions.extend(prognoser.update(result))
+            else:
+                n_skipped += 1
+                if len(skipped) < MAX_SKIPPED_LISTED:
+                    skipped.append((result.t_s, result.reason))
+            n_samples += 1
+            if progress is not None and n_samples % 1000 == 0:
+                progress(1000)
     if progress is not None:
-        progress(len(recording) % 1000)
-    if not estimates:
-        msg = f'{recording.source}: no usable sample (first problem: {skipped[0][1]})'
+        progress(n_samples % 1000)
+    if last is None:
+        first = skipped[0][1] if skipped else 'the recording is empty'
+        msg = f'{source}: no usable sample (first problem: {first})'
         raise ValueError(msg)
-    t0 = estimates[0].t_s
-    t = np.array([e.t_s for e in estimates])
-    v = np.array([e.voltage_v for e in estimates])
-    eod_true = metrics.first_crossing(t, v, prognoser.v_eod_v) - t0
-    soc = np.array([e.soc for e in estimates])
-    true = np.array(truth)
     result_metrics: dict[str, Any] = {
-        'samples': len(recording), 'estimates': len(estimates), 'skipped': len(skipped),
+        'samples': n_samples, 'estimates': n_estimates, 'skipped': n_skipped,
         'estimator': config.tracker.estimator, 'battery': battery.name,
-        'voltage_rmse_v': metrics.rmse([e.voltage_pred_v for e in estimates], v),
-        'soc_rmse': metrics.rmse(soc, true),
-        'soc_max_abs_error': metrics.max_abs_error(soc, true),
-        'soc_final': float(soc[-1]),
-        'soc_true_final': float(true[-1]) if np.isfinite(true[-1]) else None,
+        'voltage_rmse_v': voltage_errors.rmse(),
+        'soc_rmse': soc_errors.rmse(),
+        'soc_max_abs_error': soc_errors.largest(),
+        'soc_final': float(last.soc),
+        'soc_true_final': last_truth if math.isfinite(last_truth) else None,
         'eod_true_s': eod_true if math.isfinite(eod_true) else None,
-        'v_eod_v': prognoser.v_eod_v,
+        'v_eod_v': v_eod,
         'reinitializations': tracker.reinitializations,
     }
-    for key in ('soc_rmse', 'soc_max_abs_error', 'voltage_rmse_v'):
-        if not math.isfinite(result_metrics[key]):
-            result_metrics[key] = None
     methods = config.prognoser.methods
     if math.isfinite(eod_true) and eod_true > 0:
         per_method = {m: _lambda_errors(predictions, m, t0, eod_true) for m in methods}
@@ -189,6 +293,7 @@ def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *
         result_metrics['prognostics'] = {}
     result_metrics['alpha'] = config.alpha
     result_metrics['method'] = methods[0]
-    return Evaluation(t0_s=t0, estimates=estimates, soc_true=true, predictions=predictions,
-                      skipped=skipped, eod_true_s=eod_true, v_eod_v=prognoser.v_eod_v,
-                      metrics=result_metrics, state_names=tracker.model.state_names)
+    return Evaluation(t0_s=t0, estimates=estimates, soc_true=np.array(truth),
+                      predictions=predictions, skipped=skipped, eod_true_s=eod_true,
+                      v_eod_v=v_eod, metrics=result_metrics,
+                      state_names=tracker.model.state_names, series=series)

@@ -11,6 +11,8 @@ picks the battery of a flight log.
 Writes DIR/estimates.csv, DIR/predictions.csv, DIR/metrics.json (with the prognostic metrics of
 every method under "prognostics", against the alpha cone) and plots (soc.png, soc_error.png,
 rul.png: RUL and EOD predictions with their bounds in the alpha cone, as paper 002's Fig. 13).
+A CSV or a bag is read in chunks and the estimates written as they come, so memory stays
+bounded on long recordings; a plot that cannot be drawn is skipped with a warning.
 With --compare, runs each estimator and prints one table like paper 001's Tables 3-4 (end SOC,
 MAX and RMSE of the SOC error), writing each run to DIR/<estimator>/.
 """
@@ -23,9 +25,10 @@ import math
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, Iterator
 
 import numpy as np
+from numpy.typing import NDArray
 from tqdm import tqdm
 
 from bhm_nodes.core.battery import Battery, BatteryFileError, load_battery
@@ -33,23 +36,39 @@ from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.flight_plan import load_flight_plan
 from bhm_nodes.core.prognostics import METHOD_NAMES, PrognoserConfig
 from bhm_nodes.core.tracker import TrackerConfig
+from bhm_nodes.core.tracker import SocEstimate
 from bhm_nodes.evaluation.offline import Evaluation, EvaluationConfig, evaluate, point_eod_s
-from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
+from bhm_nodes.recordings.recording import (CURRENT_SIGNS, DEFAULT_TOPIC, Recording,
+                                            RecordingError, iter_recording)
 from bhm_nodes.config.share import packaged_battery_file
 
+FloatArray = NDArray[np.float64]
 
-def write_estimates(path: Path, ev: Evaluation, state_names: tuple[str, ...]) -> None:
-    """One row per used sample, with the filter state in the model's state names."""
-    with path.open('w', newline='', encoding='utf-8') as handle:
-        out = csv.writer(handle)
-        out.writerow(['time_s', 'soc', 'soc_std', 'voltage_pred_v', 'voltage_v', 'current_a',
-                      'innovation_v', 'soc_true', 'status', 'status_message']
-                     + [f'state_{name}' for name in state_names])
-        for e, truth in zip(ev.estimates, ev.soc_true):
-            out.writerow([f'{e.t_s - ev.t0_s:.6f}', f'{e.soc:.6f}', f'{e.soc_std:.6f}',
-                          f'{e.voltage_pred_v:.5f}', f'{e.voltage_v:.5f}', f'{e.current_a:.4f}',
-                          f'{e.innovation_v:.5f}', '' if math.isnan(truth) else f'{truth:.6f}',
-                          e.status, e.status_message] + [f'{v:.6g}' for v in e.state])
+
+class EstimatesCsv:
+    """`estimates.csv` written as the estimates come (an `EstimateSink` of `evaluate`): one
+    row per used sample, with the filter state in the model's state names."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.handle = path.open('w', newline='', encoding='utf-8')
+        self.out = csv.writer(self.handle)
+        self.t0_s = 0.0
+
+    def begin(self, t0_s: float, state_names: tuple[str, ...]) -> None:
+        self.t0_s = t0_s
+        self.out.writerow(['time_s', 'soc', 'soc_std', 'voltage_pred_v', 'voltage_v',
+                           'current_a', 'innovation_v', 'soc_true', 'status', 'status_message']
+                          + [f'state_{name}' for name in state_names])
+
+    def add(self, e: SocEstimate, truth: float) -> None:
+        self.out.writerow([f'{e.t_s - self.t0_s:.6f}', f'{e.soc:.6f}', f'{e.soc_std:.6f}',
+                           f'{e.voltage_pred_v:.5f}', f'{e.voltage_v:.5f}', f'{e.current_a:.4f}',
+                           f'{e.innovation_v:.5f}', '' if math.isnan(truth) else f'{truth:.6f}',
+                           e.status, e.status_message] + [f'{v:.6g}' for v in e.state])
+
+    def close(self) -> None:
+        self.handle.close()
 
 
 def write_predictions(path: Path, ev: Evaluation) -> None:
@@ -69,6 +88,14 @@ def write_predictions(path: Path, ev: Evaluation) -> None:
                           f'{p.eod_median_s - ev.t0_s:.3f}'])
 
 
+def _bar_lengths(centre: FloatArray, low: FloatArray, high: FloatArray) -> FloatArray:
+    """Error bar lengths below and above `centre` (none where a bound is missing or on the
+    wrong side: a bar is never drawn through its point)."""
+    below = np.nan_to_num(centre - low, nan=0.0, posinf=0.0, neginf=0.0)
+    above = np.nan_to_num(high - centre, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.maximum(np.vstack([below, above]), 0.0)
+
+
 def plot_rul(ax_rul: Any, ax_eod: Any, ev: Evaluation, alpha: float) -> None:
     """Paper 002's Fig. 13: RUL and EOD predictions with their bounds against the truth.
 
@@ -86,16 +113,17 @@ def plot_rul(ax_rul: Any, ax_eod: Any, ev: Evaluation, alpha: float) -> None:
     methods = list(dict.fromkeys(p.method for p in ev.predictions))
     for k, method in enumerate(methods):
         rows = [p for p in ev.predictions if p.method == method]
-        # A small shift per method keeps the error bars of methods predicting together apart.
-        tp = np.array([p.t_s - ev.t0_s for p in rows]) + 0.004 * t_end * (k - len(methods) / 2)
+        t = np.array([p.t_s - ev.t0_s for p in rows])
         eod = np.array([point_eod_s(p) for p in rows]) - ev.t0_s
         lo = np.minimum(np.array([p.eod_lower_s for p in rows]) - ev.t0_s, eod_top)
         hi = np.minimum(np.array([p.eod_upper_s for p in rows]) - ev.t0_s, eod_top)
-        rul = np.minimum(eod - tp, rul_top)
+        # The RUL from the prediction's own time; a not-reached EOD (inf) sits at the top.
+        rul = np.minimum(eod - t, rul_top)
         eod = np.minimum(eod, eod_top)
-        for ax, centre, low, high in ((ax_rul, rul, np.minimum(lo - tp, rul), hi - tp),
-                                      (ax_eod, eod, lo, hi)):
-            ax.errorbar(tp, centre, yerr=[centre - low, high - centre], fmt='o', ms=3,
+        # A small shift per method keeps the error bars of methods predicting together apart.
+        tp = t + 0.004 * t_end * (k - len(methods) / 2)
+        for ax, centre, low, high in ((ax_rul, rul, lo - t, hi - t), (ax_eod, eod, lo, hi)):
+            ax.errorbar(tp, centre, yerr=_bar_lengths(centre, low, high), fmt='o', ms=3,
                         capsize=2, lw=1, color=f'C{k}', label=method)
     if math.isfinite(eod_true):
         tt = np.array([0.0, eod_true])
@@ -113,58 +141,87 @@ def plot_rul(ax_rul: Any, ax_eod: Any, ev: Evaluation, alpha: float) -> None:
     ax_eod.legend(fontsize=8)
 
 
+def _plot_soc(ax: Any, ev: Evaluation) -> None:
+    t, soc, std, truth = ev.series.arrays()
+    t = t - ev.t0_s
+    ax.fill_between(t, 100 * (soc - 2 * std), 100 * (soc + 2 * std), alpha=0.3, label='±2σ')
+    ax.plot(t, 100 * soc, label=f'estimate ({ev.metrics["estimator"]})')
+    if np.isfinite(truth).any():
+        ax.plot(t, 100 * truth, 'k--', label='truth')
+    ax.set(xlabel='time (s)', ylabel='SOC (%)', title='State of charge')
+    ax.legend()
+
+
+def _plot_soc_error(ax: Any, ev: Evaluation) -> None:
+    t, soc, std, truth = ev.series.arrays()
+    t = t - ev.t0_s
+    ax.plot(t, 100 * (soc - truth))
+    ax.fill_between(t, -200 * std, 200 * std, alpha=0.2, label='±2σ')
+    ax.axhline(0.0, color='k', lw=0.5)
+    ax.set(xlabel='time (s)', ylabel='SOC error (%)', title='Estimate minus truth')
+    ax.legend()
+
+
 def plot(out_dir: Path, ev: Evaluation, alpha: float = 0.3) -> list[Path]:
-    """SOC against the truth, its error, and RUL against the truth with the alpha cone."""
+    """SOC against the truth, its error, and RUL against the truth with the alpha cone.
+
+    Drawn from `ev.series` (at most its limit of points). A plot that cannot be drawn is
+    skipped with one warning line on stderr: the CSVs and the metrics are written before.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    t = np.array([e.t_s for e in ev.estimates]) - ev.t0_s
-    soc = np.array([e.soc for e in ev.estimates])
-    std = np.array([e.soc_std for e in ev.estimates])
-    files = []
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.fill_between(t, 100 * (soc - 2 * std), 100 * (soc + 2 * std), alpha=0.3, label='±2σ')
-    ax.plot(t, 100 * soc, label=f'estimate ({ev.metrics["estimator"]})')
-    if np.isfinite(ev.soc_true).any():
-        ax.plot(t, 100 * ev.soc_true, 'k--', label='truth')
-    ax.set(xlabel='time (s)', ylabel='SOC (%)', title='State of charge')
-    ax.legend()
-    files.append(out_dir / 'soc.png')
-    fig.savefig(files[-1], dpi=110, bbox_inches='tight')
-    plt.close(fig)
-    if np.isfinite(ev.soc_true).any():
-        fig, ax = plt.subplots(figsize=(8, 3))
-        ax.plot(t, 100 * (soc - ev.soc_true))
-        ax.fill_between(t, -200 * std, 200 * std, alpha=0.2, label='±2σ')
-        ax.axhline(0.0, color='k', lw=0.5)
-        ax.set(xlabel='time (s)', ylabel='SOC error (%)', title='Estimate minus truth')
-        ax.legend()
-        files.append(out_dir / 'soc_error.png')
-        fig.savefig(files[-1], dpi=110, bbox_inches='tight')
-        plt.close(fig)
+    has_truth = bool(np.isfinite(ev.series.arrays()[3]).any())
+    wanted = [('soc.png', (8, 4), lambda fig: _plot_soc(fig.subplots(), ev))]
+    if has_truth:
+        wanted.append(('soc_error.png', (8, 3), lambda fig: _plot_soc_error(fig.subplots(), ev)))
     if ev.predictions:
-        fig, (ax_rul, ax_eod) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-        plot_rul(ax_rul, ax_eod, ev, alpha)
-        files.append(out_dir / 'rul.png')
-        fig.savefig(files[-1], dpi=110, bbox_inches='tight')
-        plt.close(fig)
+        wanted.append(('rul.png', (8, 7), lambda fig: plot_rul(
+            *fig.subplots(2, 1, sharex=True), ev, alpha)))
+    files = []
+    for name, size, draw in wanted:
+        fig = plt.figure(figsize=size)
+        try:
+            draw(fig)
+            fig.savefig(out_dir / name, dpi=110, bbox_inches='tight')
+            files.append(out_dir / name)
+        except Exception as err:  # a plot is a view: it never fails the evaluation
+            print(f'bhm-evaluate: warning: {name} not drawn: {type(err).__name__}: {err}',
+                  file=sys.stderr)
+        finally:
+            plt.close(fig)
     return files
 
 
-def run_one(recording: Recording, battery: Battery, config: EvaluationConfig, out_dir: Path,
-            *, show_progress: bool) -> Evaluation:
-    """Evaluate, then write the CSVs, the metrics and the plots into `out_dir`."""
+def run_one(chunks: Iterable[Recording], battery: Battery, config: EvaluationConfig,
+            out_dir: Path, *, show_progress: bool) -> Evaluation:
+    """Evaluate, writing the estimates as they come, then the predictions, the metrics and the
+    plots into `out_dir`."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=len(recording), unit='sample', disable=not show_progress,
-              desc=config.tracker.estimator, leave=False) as bar:
-        ev = evaluate(recording, battery, config, progress=bar.update)
-    write_estimates(out_dir / 'estimates.csv', ev, ev.state_names)
+    sink = EstimatesCsv(out_dir / 'estimates.csv')
+    try:
+        with tqdm(unit='sample', disable=not show_progress, desc=config.tracker.estimator,
+                  leave=False) as bar:
+            ev = evaluate(chunks, battery, config, progress=bar.update, sink=sink,
+                          keep_estimates=False)
+    finally:
+        sink.close()
     write_predictions(out_dir / 'predictions.csv', ev)
     (out_dir / 'metrics.json').write_text(json.dumps(ev.metrics, indent=2) + '\n',
                                           encoding='utf-8')
     plot(out_dir, ev, alpha=config.alpha)
     return ev
+
+
+def _said(chunks: Iterable[Recording], seen: set[str]) -> Iterator[Recording]:
+    """The chunks, their warnings said on stderr once each."""
+    for chunk in chunks:
+        for warning in chunk.warnings:
+            if warning not in seen:
+                seen.add(warning)
+                print(f'bhm-evaluate: warning: {warning}', file=sys.stderr)
+        yield chunk
 
 
 def _pct(value: float | None, signed: bool = False) -> str:
@@ -220,10 +277,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         battery = load_battery(args.battery or packaged_battery_file())
-        recording = read_recording(args.flight, topic=args.topic, current_sign=args.current_sign,
-                                   instance=args.instance)
-        for warning in recording.warnings:
-            print(f'bhm-evaluate: warning: {warning}', file=sys.stderr)
+        seen: set[str] = set()
+
+        def chunks() -> Iterator[Recording]:
+            """The recording read anew for each run, in chunks."""
+            return _said(iter_recording(args.flight, topic=args.topic,
+                                        current_sign=args.current_sign,
+                                        instance=args.instance), seen)
         plan = load_flight_plan(args.flight_plan) if args.flight_plan else None
         base = EvaluationConfig(
             tracker=TrackerConfig(estimator=args.estimator, initial_soc=args.initial_soc),
@@ -241,9 +301,13 @@ def main(argv: list[str] | None = None) -> int:
         for name in names:
             config = replace(base, tracker=replace(base.tracker, estimator=name))
             out_dir = args.output / name if args.compare else args.output
-            results[name] = run_one(recording, battery, config, out_dir, show_progress=show)
+            results[name] = run_one(chunks(), battery, config, out_dir, show_progress=show)
     except (BatteryFileError, RecordingError, ValueError) as err:
         print(f'bhm-evaluate: {err}', file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f'bhm-evaluate: cannot write the results: {err.strerror}: {err.filename}',
+              file=sys.stderr)
         return 2
     if args.compare:
         true_end = next(iter(results.values())).metrics['soc_true_final']

@@ -193,3 +193,74 @@ def test_prognostics_in_metrics_json(flight_csv: Path, tmp_path: Path) -> None:
 def test_bad_alpha(flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main([str(flight_csv), '--output', str(tmp_path), '--quiet', '--alpha', '1.5']) == 2
     assert 'alpha must be in (0, 1), got 1.5' in capsys.readouterr().err
+
+
+def _flight_then(tmp_path: Path, name: str, end_power_w: float) -> Path:
+    """Five minutes of flight, then three minutes at `end_power_w` (0: a rest, < 0: a charge)."""
+    battery = load_battery(packaged_battery_file())
+    cell = TruthCell(ocv=battery.model.ocv, capacity_ah=battery.capacity_ah,
+                     series=battery.series, initial_soc=0.6)
+    power = np.concatenate([np.full(3000, 450.0), np.full(1800, end_power_w)])
+    truth = simulate_power(cell, power, 0.1)
+    path = tmp_path / f'{name}.csv'
+    rows = ['time_s,voltage_v,current_a,soc_true']
+    rows += [f'{t:.1f},{v:.4f},{i:.3f},{s:.6f}' for t, v, i, s in zip(
+        truth['t_s'], truth['voltage_v'], truth['current_a'], truth['soc'])]
+    path.write_text('\n'.join(rows) + '\n')
+    return path
+
+
+@pytest.mark.parametrize('end_power_w', [0.0, -300.0], ids=['rest', 'charge'])
+def test_recording_ending_in_a_rest_or_a_charge(tmp_path: Path, end_power_w: float) -> None:
+    csv = _flight_then(tmp_path, 'flight', end_power_w)
+    out = tmp_path / 'ev'
+    assert main([str(csv), '--output', str(out), '--quiet']) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['samples'] == 4800 and metrics['soc_rmse'] < 0.05
+    assert len((out / 'estimates.csv').read_text().splitlines()) == 4801
+    assert len((out / 'predictions.csv').read_text().splitlines()) > 10
+    assert (out / 'rul.png').stat().st_size > 10_000
+
+
+def test_a_plot_that_fails_is_skipped_with_a_warning(
+        flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import bhm_nodes.tools.evaluate as tool
+
+    def broken(*_: object) -> None:
+        raise ValueError('no way')
+    monkeypatch.setattr(tool, 'plot_rul', broken)
+    out = tmp_path / 'ev'
+    assert main([str(flight_csv), '--output', str(out), '--quiet']) == 0
+    assert 'warning: rul.png not drawn: ValueError: no way' in capsys.readouterr().err
+    assert not (out / 'rul.png').exists() and (out / 'soc.png').exists()
+    assert json.loads((out / 'metrics.json').read_text())['eod_true_s'] > 100.0
+
+
+def test_output_under_a_file_is_one_line(flight_csv: Path, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / 'file').write_text('')
+    assert main([str(flight_csv), '--output', str(tmp_path / 'file' / 'ev'), '--quiet']) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('bhm-evaluate: cannot write the results: Not a directory')
+    assert len(err.splitlines()) == 1
+
+
+def test_chunks_evaluate_as_the_whole_recording(flight_csv: Path) -> None:
+    """The stream of chunks gives the metrics of the whole recording, and the plot series
+    stays within its limit, evenly thinned."""
+    from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
+    from bhm_nodes.recordings.recording import iter_recording, read_recording
+
+    battery = load_battery(packaged_battery_file())
+    whole = evaluate(read_recording(flight_csv), battery, EvaluationConfig())
+    chunks = list(iter_recording(flight_csv, chunk_rows=333))
+    assert len(chunks) > 3 and max(len(c) for c in chunks) == 333
+    streamed = evaluate(iter(chunks), battery, EvaluationConfig(), keep_estimates=False,
+                        series_points=100)
+    assert streamed.metrics == whole.metrics and streamed.estimates == []
+    assert whole.metrics['soc_rmse'] == pytest.approx(float(np.sqrt(np.mean(
+        (np.array([e.soc for e in whole.estimates]) - whole.soc_true) ** 2))), rel=1e-12)
+    t = np.array(streamed.series.t_s)
+    assert 50 <= len(t) <= 100 and np.ptp(np.diff(t)) < 1e-6 * np.ptp(t)
+    assert t[0] == whole.estimates[0].t_s
