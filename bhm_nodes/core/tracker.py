@@ -277,6 +277,21 @@ class SocTracker:
                       self._nis)
         return result
 
+    def resume(self, x: FloatArray, p: FloatArray, last: Sample) -> None:
+        """Continue from a state and covariance at sample `last` (the estimate an earlier run
+        made there, `bhm_nodes.core.saved_estimate`) instead of starting from the next
+        voltage; the next sample steps from `last` as from any previous sample."""
+        self._take_from_core()
+        self._estimator.reset(np.asarray(x, dtype=float), np.asarray(p, dtype=float))
+        self._last = last
+        self._mean_current = last.current_a
+        self._nis = 0.0
+        self._rival = None
+        if self.core is not None:   # the C step continues from here too
+            x_f, p_f = self._estimator.float_state()   # type: ignore[attr-defined]
+            self.core.load(x_f, p_f, last.t_s, last.voltage_v, last.current_a,
+                           self._mean_current, self._nis)
+
     def _take_from_core(self) -> None:
         """Bring the state back from the C step, if it has it."""
         core = self.core

@@ -19,12 +19,18 @@ carry. rclpy keeps the rest (parameters, timers, bhm/eod, diagnostics).
 `/mavros/battery`, with `location` 'id0', 'id1', ...): only the BatteryStates whose `location`
 equals it are samples; the others are counted (`samples_other_location`) and dropped before the
 tracker. The C sample path cannot filter, so a non-empty `input_location` takes the rclpy path.
+
+A restarted estimator resumes from its last estimate (`resume`): the node saves it about once a
+second to `state_file` (`bhm_nodes.core.saved_estimate`) and on start-up continues from it when
+the first sample fits it (same battery and filter, at most `resume_max_gap_s` later).
 """
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -36,6 +42,7 @@ from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.core.alerts import LEVEL_CRITICAL, LEVEL_LOW, LEVEL_NAMES, LevelWithHysteresis
 from bhm_nodes.core.alerts import Thresholds
+from bhm_nodes.core import saved_estimate
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
                                     Skipped, SocEstimate, SocTracker, TrackerConfig)
@@ -68,6 +75,18 @@ PARAMS = (
           'new bhm/eod (s, wall time)', 0.1, 86400.0),
 )
 
+# Resuming after a restart: the parameters of the `Resume` section below.
+RESUME_PARAMS = (
+    Param('resume', True, 'save the last estimate to state_file about once a second and, on '
+          'start-up, continue from it when it fits the first sample; false = neither'),
+    Param('state_file', '', "file of the saved estimate; '' = "
+          '$ROS_HOME/bhm/<namespace>/<node name>.json (ROS_HOME defaults to ~/.ros)'),
+    Param('resume_max_gap_s', 60.0, 'the saved estimate is used when the first sample comes at '
+          'most this long after it (s, stamps); else the filter starts from the voltage',
+          0.0, 86400.0),
+)
+STATE_SAVE_PERIOD_S = 1.0
+
 
 class EstimatorNode(Node):
     """Thin adapter: BatteryState -> SocTracker -> SocEstimate, BatteryState, diagnostics."""
@@ -90,6 +109,7 @@ class EstimatorNode(Node):
         except ValueError as err:
             raise ConfigError(f'SOC thresholds: {err}') from err
         self.battery_id = p['battery_id'] or self.get_namespace().strip('/') or 'battery'
+        self.resume = Resume(self, declare(self, RESUME_PARAMS), p['estimator'])
         self.estimator_name = p['estimator']
         self.silence_timeout_s = p['silence_timeout_s']
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', INTERNAL_QOS)
@@ -175,7 +195,9 @@ class EstimatorNode(Node):
                 self.last_wall = self.sample_loop.last_fast_time()
 
     def destroy_node(self) -> None:
-        """Stop the C sample path (its entities live on this node's handle), then the node."""
+        """Stop the C sample path (its entities live on this node's handle), save the last
+        estimate, then the node."""
+        self.resume.save()
         if self.sample_loop is not None:
             self.sample_loop.close()
             self.fast_core = None
@@ -186,6 +208,8 @@ class EstimatorNode(Node):
         """Every sample of both sample paths: the estimate to publish, or None (a warning,
         throttled per kind of problem, says why the sample was not used)."""
         try:
+            if self.resume.pending is not None and not self.tracker.initialized:
+                self.resume.at_first_sample(sample)
             result = self.tracker.update(sample)
             if isinstance(result, Skipped):
                 self.n_skipped += 1
@@ -317,6 +341,78 @@ class EstimatorNode(Node):
             name=f'bhm/{self.battery_id}/estimator', hardware_id=self.battery_id, status=status,
             message=message, values=values)]
         self.diag_pub.publish(array)
+
+
+class Resume:
+    """The estimator's saved estimate: written about once a second (and at shutdown), read at
+    start-up and used at the first sample when it fits it (`saved_estimate.refusal`)."""
+
+    def __init__(self, node: EstimatorNode, p: dict[str, Any], estimator: str) -> None:
+        self.node = node
+        self.enabled = bool(p['resume'])
+        self.max_gap_s = float(p['resume_max_gap_s'])
+        self.estimator = estimator
+        self.path = Path(p['state_file']) if p['state_file'] else self.default_path(node)
+        self.pending: saved_estimate.SavedEstimate | None = None
+        self.saved_t_s = math.nan
+        self.write_throttle = Throttle(60.0)
+        if not self.enabled:
+            return
+        self.pending, problem = saved_estimate.load(self.path)
+        if problem:
+            node.get_logger().warn(f'not resuming: {problem}')
+        elif self.pending is not None:
+            node.get_logger().info(
+                f'saved estimate found in {self.path}: SOC {self.pending.soc:.4f} '
+                f'(std {self.pending.soc_std:.4f}) at {self.pending.t_s:.3f} s; resumed if the '
+                'first sample fits it')
+        node.create_timer(STATE_SAVE_PERIOD_S, self.save)
+
+    @staticmethod
+    def default_path(node: Node) -> Path:
+        home = Path(os.environ.get('ROS_HOME') or Path.home() / '.ros')
+        namespace = node.get_namespace().strip('/') or '_'
+        return home / 'bhm' / namespace / f'{node.get_name()}.json'
+
+    def at_first_sample(self, sample: Sample) -> None:
+        """Continue the tracker from the saved estimate if it fits `sample`; said either way."""
+        saved, self.pending = self.pending, None
+        if saved is None:
+            return
+        tracker = self.node.tracker
+        model = tracker.model
+        why = saved_estimate.refusal(
+            saved, battery=self.node.battery.name, model=model.name, estimator=self.estimator,
+            state_names=tuple(model.state_names), t_s=sample.t_s, max_gap_s=self.max_gap_s)
+        log = self.node.get_logger()
+        if why:
+            log.warn(f'not resuming from {self.path}: {why}; starting from the voltage')
+            return
+        tracker.resume(saved.state, saved.covariance,
+                       Sample(saved.t_s, saved.voltage_v, saved.current_a))
+        log.info(f'resumed from {self.path}: SOC {saved.soc:.4f} (std {saved.soc_std:.4f}) '
+                 f'{sample.t_s - saved.t_s:.1f} s before the first sample')
+
+    def save(self) -> None:
+        """Write the last estimate if it is new; a file-system error is one throttled line."""
+        if not self.enabled:
+            return
+        node = self.node
+        node._catch_up()
+        last = node.last
+        if last is None or last.t_s == self.saved_t_s:
+            return
+        model = node.tracker.model
+        saved = saved_estimate.SavedEstimate(
+            node.battery.name, model.name, self.estimator, tuple(model.state_names), last.t_s,
+            last.voltage_v, last.current_a, last.state, last.covariance, last.soc,
+            last.soc_std)
+        try:
+            saved_estimate.save(self.path, saved)
+            self.saved_t_s = last.t_s
+        except OSError as err:
+            if self.write_throttle.ready():
+                node.get_logger().error(f'cannot save the estimate to {self.path}: {err}')
 
 
 def main(args: list[str] | None = None) -> int:
