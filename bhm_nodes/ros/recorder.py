@@ -5,6 +5,11 @@ reliability of their publishers, so the serialized messages are written byte for
 definitions come from the rosbags Jazzy typestore plus the bhm_msgs `.msg` files, so the bag
 opens in Foxglove and replays through `sensor_replay`. The bag is closed cleanly (a valid MCAP
 with its summary) on SIGINT or SIGTERM.
+
+A recorder killed outright (SIGKILL, a crash) cannot close it: to lose little, the pending chunk
+is written out and flushed to the operating system after every `flush_period_s` of messages
+(and on a timer when the topics fall quiet), so at most that much is lost. The tools read such
+a bag from its MCAP records (`bhm_nodes.recordings.bags`).
 """
 from __future__ import annotations
 
@@ -22,7 +27,7 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
 from bhm_nodes.recordings.recording import RecordingError, typestore
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, ConfigError, Param, check_executor, declare,
@@ -34,6 +39,8 @@ PARAMS = (
     Param('exclude', ['/rosout', '/parameter_events'], 'topics never recorded'),
     Param('discovery_period_s', 0.2, 'how often to look for new topics, s (wall time)',
           0.01, 60.0),
+    Param('flush_period_s', 1.0, 'the bag is flushed after this much time of messages, s: what '
+          'a killed recorder loses at most', 0.05, 60.0),
     # The C++ EventsExecutor takes about half the CPU per message of the Python one: a recorder
     # of several batteries at hundreds of hertz keeps up on a loaded two-core computer with it.
     dataclasses.replace(EXECUTOR_PARAM, default='events'),
@@ -61,13 +68,14 @@ class Recorder(Node):
         self.wanted = {t for t in p['topics'] if t}
         self.exclude = set(p['exclude'])
         self.store = typestore()
-        self.output.parent.mkdir(parents=True, exist_ok=True)
-        self.writer = Writer(self.output, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
+        self.writer = open_bag(self.output)
         self.connections: dict[str, Any] = {}
         self.ignored: set[str] = set()
         self.count = 0
+        self.flush_period_ns = int(p['flush_period_s'] * 1e9)
+        self.unflushed_since_ns: int | None = None   # log time of the first unflushed message
         self.create_timer(p['discovery_period_s'], self.discover)
+        self.create_timer(min(0.5, p['flush_period_s']), self._flush_when_quiet)
         self.discover()
         self.get_logger().info(f'recording to {self.output}')
 
@@ -110,9 +118,30 @@ class Recorder(Node):
         conn = self.connections[topic]
 
         def write(raw: bytes) -> None:
-            self.writer.write(conn, time.time_ns(), raw)
+            now_ns = time.time_ns()
+            self.writer.write(conn, now_ns, raw)
             self.count += 1
+            if self.unflushed_since_ns is None:
+                self.unflushed_since_ns = now_ns
+            elif now_ns - self.unflushed_since_ns >= self.flush_period_ns:
+                self.flush()
         return write
+
+    def flush(self) -> None:
+        """Write the pending chunk and hand the file to the operating system: what a killed
+        recorder leaves is then readable up to here."""
+        storage = self.writer.storage if self.writer is not None else None
+        if storage is None or self.unflushed_since_ns is None:
+            return
+        # rosbags' MCAP writer (pinned in requirements) keeps the chunk in memory until 1 MiB.
+        storage.close_chunk()
+        storage.bio.flush()
+        self.unflushed_since_ns = None
+
+    def _flush_when_quiet(self) -> None:
+        since = self.unflushed_since_ns
+        if since is not None and time.time_ns() - since >= self.flush_period_ns:
+            self.flush()
 
     def close(self) -> None:
         """Finish the bag (idempotent)."""
@@ -126,6 +155,22 @@ class Recorder(Node):
         """Close the bag before the node goes."""
         self.close()
         super().destroy_node()
+
+
+def open_bag(output: Path) -> Writer:
+    """Create the bag directory `output` and open its MCAP writer; a `ConfigError` in one line
+    when the file system refuses (a parent that is a file, no permission, a full disk)."""
+    try:
+        output.parent.mkdir(parents=True, exist_ok=True)
+        writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+    except (OSError, WriterError) as err:
+        reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        where = getattr(err, 'filename', None)
+        at = f' ({where})' if where and str(where) != str(output) else ''
+        msg = f"parameter 'output': cannot create the bag {str(output)!r}: {reason}{at}"
+        raise ConfigError(msg) from err
+    return writer
 
 
 def main(args: list[str] | None = None) -> int:
@@ -159,11 +204,18 @@ def main(args: list[str] | None = None) -> int:
     except (ConfigError, RecordingError) as err:
         logger.fatal(f'cannot record: {err}')
         code = 1
+    except OSError as err:   # the disk filled up or went away under the bag
+        logger.fatal(f'cannot write the bag: {err}')
+        code = 1
     finally:
         if executor is not None:   # detach the node before its entities go
             executor.shutdown()
         if node is not None:
-            node.destroy_node()
+            try:
+                node.destroy_node()
+            except OSError as err:
+                logger.fatal(f'cannot close the bag: {err}')
+                code = 1
         rclpy.try_shutdown()
     return code
 

@@ -22,7 +22,8 @@ current directory, as the nodes themselves would take them. Every node's output 
 name. Ctrl-C (SIGINT) or SIGTERM, or the exit of a node marked `on_exit: shutdown`, stops the
 graph: SIGINT to every node (the `stop_last` ones after the others), SIGTERM and then SIGKILL for
 those that do not stop. The exit status is 0 when the graph ended as described, 1 when a node
-died unexpectedly (or a `shutdown` node failed), 2 for a bad description.
+died unexpectedly (or a `shutdown` node failed), 2 for a bad description or a node that cannot
+be started (its executable missing or not executable: one line, nothing started or all stopped).
 """
 from __future__ import annotations
 
@@ -275,8 +276,15 @@ def run(desc: Description, *, out: TextIO = sys.stdout) -> int:
     with tempfile.TemporaryDirectory(prefix='bhm-launch-') as tmp:
         try:
             for spec in desc.nodes:
-                procs.append(Process(spec, command_for(spec, Path(tmp)), env, out, lock))
-            log(f'started {", ".join(f"{p.spec.name} (pid {p.proc.pid})" for p in procs if p.proc)}')
+                try:
+                    procs.append(Process(spec, command_for(spec, Path(tmp)), env, out, lock))
+                except (OSError, DescriptionError) as err:   # not executable, gone since
+                    log(f'cannot start {spec.name}: {err}')
+                    status = 2
+                    stop_requested.set()
+                    break
+            else:
+                log(f'started {", ".join(f"{p.spec.name} (pid {p.proc.pid})" for p in procs if p.proc)}')
             while not stop_requested.is_set():
                 for p in procs:
                     code = p.poll()
@@ -287,7 +295,13 @@ def run(desc: Description, *, out: TextIO = sys.stdout) -> int:
                         action = 'ignore'   # a clean exit is not a crash
                     if action == 'restart' and p.restarts < p.spec.max_restarts:
                         p.restarts += 1
-                        p.start()
+                        try:
+                            p.start()
+                        except OSError as err:
+                            log(f'{p.spec.name} {exit_text(code)}: cannot restart it: {err}')
+                            status = 1
+                            stop_requested.set()
+                            break
                         log(f'{p.spec.name} {exit_text(code)}: restarted as pid '
                             f'{p.proc.pid if p.proc else "?"} '
                             f'({p.restarts}/{p.spec.max_restarts})')
@@ -327,6 +341,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         desc = load_description(args.description, args.set)
+        for spec in desc.nodes:   # every executable found before any node starts
+            _executable(spec.executable)
     except DescriptionError as err:
         print(f'bhm-launch: {err}', file=sys.stderr)
         return 2

@@ -136,3 +136,25 @@ def test_same_node_name_in_two_namespaces_keeps_its_own_parameters(tmp_path: Pat
         file = cmd[cmd.index('--params-file') + 1]
         values.append(yaml.safe_load(Path(file).read_text())['/**']['ros__parameters']['v_eod_v'])
     assert values == [18.6, 19.5]
+
+
+def test_a_missing_or_unrunnable_executable_is_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from bhm_nodes.tools.launch import main
+
+    f = tmp_path / 'g.yaml'
+    f.write_text(yaml.safe_dump({'nodes': [{'name': 'est', 'executable': 'no_such_node_xyz'}]}))
+    assert main([str(f)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("bhm-launch: executable 'no_such_node_xyz' not found")
+    assert len(err.splitlines()) == 1
+    # Found but not runnable (no execute permission): nothing left running, exit 2.
+    forever = script(tmp_path, 'forever', 'while True: time.sleep(0.05)')
+    blocked = tmp_path / 'blocked'
+    blocked.write_text('#!/bin/sh\n')
+    desc = parse_description({'nodes': [{'name': 'forever', 'executable': forever},
+                                         {'name': 'blocked', 'executable': str(blocked)}]})
+    out = io.StringIO()
+    assert run(desc, out=out) == 2
+    assert 'cannot start blocked: [Errno 13] Permission denied' in out.getvalue()
+    assert 'Traceback' not in out.getvalue()
