@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.highlevel import AnyReader
 
 from bhm_nodes.evaluation import metrics
+from bhm_nodes.recordings.bags import BagReader
 from bhm_nodes.recordings.recording import RecordingError, stamp_to_s, typestore
 
 
@@ -64,24 +64,22 @@ class RunSummary:
         return '\n'.join(lines)
 
 
-def _messages(reader: AnyReader, topic: str) -> list[Any]:
-    conns = [c for c in reader.connections if c.topic == topic]
-    return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
-
-
 def summarize_bag(path: Path, *, namespace: str = '', v_eod_v: float) -> RunSummary:
-    """Summarize the run recorded in bag `path` for the battery in `namespace`."""
+    """Summarize the run recorded in bag `path` for the battery in `namespace` (a bag its
+    recorder never closed: up to its last flushed chunk)."""
     ns = namespace.rstrip('/')
+    names = {f'{ns}/battery/state': 'sensor', f'{ns}/truth/battery_state': 'truth',
+             f'{ns}/bhm/soc': 'socs', f'{ns}/bhm/eod': 'eods', '/diagnostics': 'diags'}
+    found: dict[str, list[Any]] = {kind: [] for kind in names.values()}
     try:
-        with AnyReader([path], default_typestore=typestore()) as reader:
-            sensor = _messages(reader, f'{ns}/battery/state')
-            truth = _messages(reader, f'{ns}/truth/battery_state')
-            socs = _messages(reader, f'{ns}/bhm/soc')
-            eods = _messages(reader, f'{ns}/bhm/eod')
-            diags = _messages(reader, '/diagnostics')
+        with BagReader(path, store=typestore()) as reader:
+            for topic, _, msg in reader.messages(names):
+                found[names[topic]].append(msg)
     except Exception as err:
         msg = f'cannot read run bag {str(path)!r}: {type(err).__name__}: {err}'
         raise RecordingError(msg) from err
+    sensor, truth, socs, eods, diags = (found[k] for k in ('sensor', 'truth', 'socs', 'eods',
+                                                           'diags'))
     if not sensor or not socs:
         msg = (f'{path}: the run has {len(sensor)} samples and {len(socs)} SOC estimates under '
                f'{ns or "/"}; nothing to summarize')

@@ -5,27 +5,29 @@ DataFlash flight log (battery `instance`, see `bhm_nodes.recordings`). Bag messa
 byte for byte, header stamps included; a CSV or a log is converted to BatteryState (current negated
 to the ROS convention; a log's stamps are the autopilot's boot time). `truth/battery_state` is
 republished when the recording has it (bag topic `/truth/battery_state`, CSV column `soc_true`).
-Exits 0 at the end of the file.
+A bag or a CSV is read as it plays; a bag its recorder never closed is replayed up to its last
+flushed chunk, with a warning. Exits 0 at the end of the file.
 """
 from __future__ import annotations
 
 import threading
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
 from bhm_nodes.core.tracker import Sample
-from bhm_nodes.recordings.recording import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC, TRUTH_TOPIC, Recording,
-                          RecordingError, read_csv, typestore)
+from bhm_nodes.recordings.bags import BagReader
+from bhm_nodes.recordings.recording import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC,
+                                            TRUTH_TOPIC, Recording, RecordingError,
+                                            check_bag_topic, iter_csv, typestore)
 from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import ConfigError, Param, declare
@@ -113,9 +115,10 @@ def flush(pub: Any) -> bool:
 Item = tuple[float, str, object]
 
 
-def _bag_items(path: Path, topic: str, truth_topic: str) -> Iterator[Item]:
+def _bag_items(path: Path, topic: str, truth_topic: str,
+               warn: Callable[[str], None]) -> Iterator[Item]:
     try:
-        yield from _read_bag_items(path, topic, truth_topic)
+        yield from _read_bag_items(path, topic, truth_topic, warn)
     except RecordingError:
         raise
     except Exception as err:  # rosbags raises many types for a damaged file
@@ -123,28 +126,33 @@ def _bag_items(path: Path, topic: str, truth_topic: str) -> Iterator[Item]:
         raise RecordingError(msg) from err
 
 
-def _read_bag_items(path: Path, topic: str, truth_topic: str) -> Iterator[Item]:
-    with AnyReader([path], default_typestore=typestore()) as reader:
-        topics = {c.topic: c.msgtype for c in reader.connections}
-        if topics.get(topic) != BATTERY_STATE:
-            have = ', '.join(f'{t} ({m})' for t, m in topics.items()) or 'no topics'
+def _read_bag_items(path: Path, topic: str, truth_topic: str,
+                    warn: Callable[[str], None]) -> Iterator[Item]:
+    with BagReader(path, store=typestore()) as reader:
+        if reader.recovered:
+            warn(f'{reader.recovered}: replaying what its recorder flushed')
+        if reader.topics_known and reader.topics.get(topic) != BATTERY_STATE:
+            have = ', '.join(f'{t} ({m})' for t, m in reader.topics.items()) or 'no topics'
             msg = f'{path}: no {BATTERY_STATE} on topic {topic!r}; the bag has {have}'
             raise RecordingError(msg)
         kinds = {topic: 'state'}
-        if topics.get(truth_topic) == BATTERY_STATE:
+        if reader.topics.get(truth_topic, BATTERY_STATE) == BATTERY_STATE:
             kinds[truth_topic] = 'truth'
-        conns = [c for c in reader.connections if c.topic in kinds]
-        for conn, log_ns, raw in reader.messages(connections=conns):
-            yield log_ns * 1e-9, kinds[conn.topic], bytes(raw)
+        for name, msgtype, log_ns, raw in reader.raw_messages(kinds):
+            if msgtype == BATTERY_STATE:
+                yield log_ns * 1e-9, kinds[name], raw
+        if not reader.topics_known:
+            check_bag_topic(reader, topic, after=True)
 
 
-def _recording_items(rec: Recording, frame_id: str) -> Iterator[Item]:
-    for k, sample in enumerate(rec.samples()):
-        yield sample.t_s, 'state', conv.battery_state_from_sample(sample, frame_id=frame_id)
-        if rec.soc_true is not None:
-            truth = conv.battery_state_from_sample(sample, frame_id=frame_id)
-            truth.percentage = float(rec.soc_true[k])
-            yield sample.t_s, 'truth', truth
+def _recording_items(chunks: Iterable[Recording], frame_id: str) -> Iterator[Item]:
+    for rec in chunks:
+        for k, sample in enumerate(rec.samples()):
+            yield sample.t_s, 'state', conv.battery_state_from_sample(sample, frame_id=frame_id)
+            if rec.soc_true is not None:
+                truth = conv.battery_state_from_sample(sample, frame_id=frame_id)
+                truth.percentage = float(rec.soc_true[k])
+                yield sample.t_s, 'truth', truth
 
 
 class SensorReplay(Node):
@@ -165,6 +173,7 @@ class SensorReplay(Node):
             msg = f"parameter 'current_sign' must be one of {CURRENT_SIGNS}"
             raise ConfigError(msg)
         self.log: Recording | None = None
+        self.told: set[str] = set()
         if detect_log_format(self.path) is not None:
             # Read once: a log is converted as a whole, and its warnings are said at start-up.
             self.log = read_flight_log(self.path, instance=self.p['instance'])
@@ -187,11 +196,16 @@ class SensorReplay(Node):
     def items(self) -> Iterator[Item]:
         """The recording's messages in order."""
         if self.log is not None:
-            return _recording_items(self.log, self.p['frame_id'])
-        if self.is_csv:
-            return _recording_items(read_csv(self.path, current_sign=self.p['current_sign']),
+            return _recording_items([self.log], self.p['frame_id'])
+        if self.is_csv:   # read as it plays, in chunks
+            return _recording_items(iter_csv(self.path, current_sign=self.p['current_sign']),
                                     self.p['frame_id'])
-        return _bag_items(self.path, self.p['topic'], self.p['truth_topic'])
+        return _bag_items(self.path, self.p['topic'], self.p['truth_topic'], self._warn_once)
+
+    def _warn_once(self, text: str) -> None:
+        if text not in self.told:
+            self.told.add(text)
+            self.get_logger().warn(text)
 
     def wait_for_subscribers(self) -> None:
         """Block until enough battery/state subscribers are matched, or the timeout."""
