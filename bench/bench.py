@@ -22,6 +22,10 @@ as ratios, so the machine's speed cancels out:
   `ut_predict_state_only_speedup_vs_progpy` and `ut_predict_us`: ours like for like, the 7
   state points alone. `ut_predict_eod_diff_s`: that mean EOD minus ProgPy's (ProgPy's EOD is
   the first whole step past the cut-off, ours interpolated in the step).
+- `evaluate_peak_rss_mb_1e6`: the peak resident memory (MB) of a `bhm-evaluate` process over a
+  generated CSV of 10^6 samples (10 Hz, 28 h of 2 A pulses and rests on the default battery):
+  the tool reads and writes in chunks, so it stays flat with the length of the recording.
+  `python bench/bench.py --only evaluate_peak_rss_mb_1e6` runs this figure alone.
 - `prognoser_4_batteries_cpu_pct`: the `Prognoser` (the node's default methods, no flight plan)
   over the sample flight's EKF estimates: the CPU time of one prediction update plus that of
   the 10 Hz updates in between, per second, times four batteries at a 1 s period, in % of one
@@ -32,9 +36,15 @@ ours filters the 3 charges on the voltage: the ratio includes that difference in
 """
 from __future__ import annotations
 
+import argparse
 import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
 import warnings
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -43,6 +53,7 @@ from bhm_nodes.core.battery import Battery, FilterTuning, load_battery
 from bhm_nodes.core.estimators import make_estimator
 from bhm_nodes.core.flight_plan import FlightLeg, FlightPlan, KIND_CURRENT
 from bhm_nodes.models import BatteryModel, NasaCircuitModel
+from bhm_nodes.models.base import simulate
 from bhm_nodes.core.prediction import predict_unscented
 from bhm_nodes.core.prognostics import Prognoser, PrognoserConfig
 from bhm_nodes.core.tracker import Sample, SocEstimate, SocTracker, TrackerConfig
@@ -289,5 +300,64 @@ def main() -> int:
     return 0
 
 
+def write_long_flight(path: Path, n_samples: int, *, block: int = 100_000) -> None:
+    """A CSV of `n_samples` 10 Hz samples of the default battery under 2 A pulses of 2 min
+    every 22 min (rests in between), with sensor noise, written in blocks. The model is
+    simulated at 1 s and each second held for its ten samples: cheap, and the load on
+    `bhm-evaluate` is that of a 10 Hz recording."""
+    battery = load_battery(packaged_battery_file())
+    model = battery.model
+    rng = np.random.default_rng(7)
+    x = model.initial_state(0.95)
+    with path.open('w', encoding='utf-8') as handle:
+        handle.write('time_s,voltage_v,current_a\n')
+        for start in range(0, n_samples, block):
+            k = np.arange(start, min(start + block, n_samples))
+            seconds = np.arange(k[0] // 10, k[-1] // 10 + 1)
+            current_1s = np.where(seconds % 1320 < 120, 2.0, 0.0)
+            run = simulate(model, x, 1.0, current_a=current_1s)
+            x = run.states[-1]
+            held = k // 10 - seconds[0]
+            rows = np.column_stack([0.1 * k, run.voltage_v[held] + rng.normal(0.0, 0.01, k.size),
+                                    current_1s[held] + rng.normal(0.0, 0.05, k.size)])
+            np.savetxt(handle, rows, fmt=('%.1f', '%.4f', '%.3f'), delimiter=',')
+
+
+def evaluate_peak_rss_mb(n_samples: int = 1_000_000) -> float:
+    """Peak RSS (MB) of one `bhm-evaluate` process over `write_long_flight(n_samples)`."""
+    with tempfile.TemporaryDirectory() as tmp:
+        flight = Path(tmp) / 'long.csv'
+        write_long_flight(flight, n_samples)
+        proc = subprocess.Popen([sys.executable, '-m', 'bhm_nodes.tools.evaluate', str(flight),
+                                 '--output', str(Path(tmp) / 'out'), '--quiet'],
+                                stdout=subprocess.DEVNULL)
+        _, status, usage = os.wait4(proc.pid, 0)   # this child's own peak, not the others'
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            msg = f'bhm-evaluate exited {proc.returncode}'
+            raise RuntimeError(msg)
+    return usage.ru_maxrss / 1024.0   # ru_maxrss is in kB on Linux
+
+
+# Figures that can be run alone (`--only NAME`); `main` runs them all after the others.
+STANDALONE = {'evaluate_peak_rss_mb_1e6': lambda: f'{evaluate_peak_rss_mb(1_000_000):.0f}'}
+
+
+def cli(argv: list[str] | None = None) -> int:
+    """`bench.py [--only NAME]`: every figure, or one of `STANDALONE`."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--only', choices=sorted(STANDALONE), default=None,
+                        help='print this figure alone')
+    args = parser.parse_args(argv)
+    if args.only is None:
+        code = main()
+        names = sorted(STANDALONE)
+    else:
+        code, names = 0, [args.only]
+    for name in names:
+        print(f'{name}: {STANDALONE[name]()}', flush=True)
+    return code
+
+
 if __name__ == '__main__':
-    raise SystemExit(main())
+    raise SystemExit(cli())

@@ -25,11 +25,13 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 from numpy.typing import NDArray
 
-from bhm_nodes.recordings.recording import CURRENT_SIGNS, DEFAULT_TOPIC, Recording, RecordingError, read_recording
+from bhm_nodes.recordings.recording import (CHUNK_ROWS, CURRENT_SIGNS, DEFAULT_TOPIC, Recording,
+                                            RecordingError, read_recording)
 from bhm_nodes.recordings.flight_logs import LOG_FORMATS, detect_log_format, read_flight_log
 
 FloatArray = NDArray[np.float64]
@@ -120,22 +122,40 @@ def read_test_file(path: str | Path, *, file_format: str = 'auto',
                           instance=instance)
 
 
-def _column(rows: list[list[str]], index: int, name: str, path: Path,
-            required: bool) -> FloatArray:
-    out = np.full(len(rows), np.nan)
-    for n, row in enumerate(rows):
-        cell = row[index].strip() if index < len(row) else ''
-        if not cell:
-            if required:
-                msg = f'{path}:{n + 2}: column {name} is empty'
-                raise RecordingError(msg)
+def _columns(reader: Iterator[list[str]], header: list[str], names: list[str],
+             required: set[str], path: Path, *, chunk_rows: int = CHUNK_ROWS
+             ) -> dict[str, FloatArray]:
+    """The numeric columns `names` of the rows of `reader`, parsed as they are read (blocks of
+    `chunk_rows`: never the text of the whole file in memory). An empty cell is NaN, or an
+    error with its line in a `required` column; blank rows are skipped."""
+    index = [(name, header.index(name)) for name in names]
+    blocks: list[FloatArray] = []
+    block = np.empty((chunk_rows, len(names)))
+    n = 0
+    for line_no, row in enumerate(reader, start=2):
+        if not row or not any(c.strip() for c in row):
             continue
-        try:
-            out[n] = float(cell)
-        except ValueError as err:
-            msg = f'{path}:{n + 2}: column {name} is not a number: {cell!r}'
-            raise RecordingError(msg) from err
-    return out
+        for j, (name, col) in enumerate(index):
+            cell = row[col].strip() if col < len(row) else ''
+            if not cell:
+                if name in required:
+                    msg = f'{path}:{line_no}: column {name} is empty'
+                    raise RecordingError(msg)
+                block[n, j] = np.nan
+                continue
+            try:
+                block[n, j] = float(cell)
+            except ValueError as err:
+                msg = f'{path}:{line_no}: column {name} is not a number: {cell!r}'
+                raise RecordingError(msg) from err
+        n += 1
+        if n == chunk_rows:
+            blocks.append(block)
+            block = np.empty((chunk_rows, len(names)))
+            n = 0
+    blocks.append(block[:n])
+    data = np.concatenate(blocks)
+    return {name: data[:, j].copy() for j, name in enumerate(names)}
 
 
 def read_arbin(path: str | Path, *, current_sign: str = 'discharge-negative',
@@ -150,22 +170,19 @@ def read_arbin(path: str | Path, *, current_sign: str = 'discharge-negative',
         with file.open(newline='', encoding='utf-8-sig') as handle:
             reader = csv.reader(handle)
             header = [h.strip() for h in next(reader, [])]
-            rows = [row for row in reader if row and any(c.strip() for c in row)]
+            missing = [c for c in ARBIN_REQUIRED if c not in header]
+            if missing:
+                msg = (f'{file}: not an Arbin export, missing column(s) {", ".join(missing)} '
+                       f'(needs {", ".join(ARBIN_REQUIRED)})')
+                raise RecordingError(msg)
+            names = list(ARBIN_REQUIRED) + [c for c in ARBIN_OPTIONAL if c in header]
+            cols = _columns(reader, header, names, set(ARBIN_REQUIRED), file)
     except (OSError, UnicodeDecodeError) as err:
         msg = f'cannot read Arbin CSV {str(file)!r}: {err}'
         raise RecordingError(msg) from err
-    missing = [c for c in ARBIN_REQUIRED if c not in header]
-    if missing:
-        msg = (f'{file}: not an Arbin export, missing column(s) {", ".join(missing)} '
-               f'(needs {", ".join(ARBIN_REQUIRED)})')
-        raise RecordingError(msg)
-    if not rows:
+    if not cols['Test_Time(s)'].size:
         msg = f'{file}: no data rows after the header'
         raise RecordingError(msg)
-    cols = {name: _column(rows, header.index(name), name, file, True) for name in ARBIN_REQUIRED}
-    for name in ARBIN_OPTIONAL:
-        if name in header:
-            cols[name] = _column(rows, header.index(name), name, file, False)
     t = cols['Test_Time(s)']
     sign = -1.0 if current_sign == 'discharge-negative' else 1.0
     logged = sign * cols['Current(A)']
