@@ -5,8 +5,8 @@ filter state; started again from the voltage under load, its SOC can be off by s
 until the filter settles. The estimator node therefore writes its last estimate (state,
 covariance, the sample it answered) to a small JSON file about once a second, atomically
 (written aside, then renamed), and on start-up resumes from it when it fits the first new sample:
-same battery, model, estimator and state, and the sample at most `max_gap_s` after the saved
-one (not before it: a replay from the start is a new run). Across the gap the tracker predicts
+same battery, model, estimator and state, the sample at most `max_gap_s` after the saved one
+(not before it: a replay from the start is a new run), and its voltage not saying another pack. Across the gap the tracker predicts
 as over any gap between samples, with the mean of the two bounding currents.
 
 A file survives what a latched topic does not: the publisher's transient-local sample dies with
@@ -111,10 +111,17 @@ def load(path: Path) -> tuple[SavedEstimate | None, str]:
         return None, f'{path}: {err}'
 
 
+# A first voltage this far (in SOC) from the saved estimate is another pack, not the same one
+# a minute later: the voltage under load alone is off by up to ~0.1 (docs/design.md, Start
+# under load), a minute of flight moves the SOC by a few percent.
+MAX_SOC_JUMP = 0.3
+
+
 def refusal(saved: SavedEstimate, *, battery: str, model: str, estimator: str,
-            state_names: tuple[str, ...], t_s: float, max_gap_s: float) -> str:
+            state_names: tuple[str, ...], t_s: float, max_gap_s: float,
+            soc_from_voltage: float = math.nan) -> str:
     """Why `saved` cannot seed an estimator of this kind at a first sample stamped `t_s`
-    ('' when it can)."""
+    whose voltage alone says SOC `soc_from_voltage` ('' when it can)."""
     mine = (battery, model, estimator, tuple(state_names))
     theirs = (saved.battery, saved.model, saved.estimator, saved.state_names)
     if mine != theirs:
@@ -127,4 +134,7 @@ def refusal(saved: SavedEstimate, *, battery: str, model: str, estimator: str,
                 f'({saved.t_s:.3f} s): a new run')
     if gap > max_gap_s:
         return f'saved {gap:.1f} s before the first sample (at most {max_gap_s:g} s resumed)'
+    if abs(soc_from_voltage - saved.soc) > MAX_SOC_JUMP:
+        return (f'the first voltage says SOC {soc_from_voltage:.2f}, the saved estimate '
+                f'{saved.soc:.2f}: another pack?')
     return ''

@@ -45,7 +45,8 @@ from bhm_nodes.core.alerts import Thresholds
 from bhm_nodes.core import saved_estimate
 from bhm_nodes.core.estimators import ESTIMATOR_NAMES
 from bhm_nodes.core.tracker import (SKIP_KINDS, STATUS_ERROR, STATUS_OK, STATUS_WARN, Sample,
-                                    Skipped, SocEstimate, SocTracker, TrackerConfig)
+                                    Skipped, SocEstimate, SocTracker, TrackerConfig,
+                                    state_from_voltage)
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import (EXECUTOR_PARAM, INTERNAL_QOS, OUTPUT_QOS, SAMPLE_PATH_PARAM,
                                   SENSOR_QOS, SOC_WARNING_PARAMS, ConfigError, Param,
@@ -381,9 +382,13 @@ class Resume:
             return
         tracker = self.node.tracker
         model = tracker.model
+        soc_v = (float(model.soc(state_from_voltage(model, sample.voltage_v, sample.current_a)))
+                 if math.isfinite(sample.voltage_v) and math.isfinite(sample.current_a)
+                 else math.nan)
         why = saved_estimate.refusal(
             saved, battery=self.node.battery.name, model=model.name, estimator=self.estimator,
-            state_names=tuple(model.state_names), t_s=sample.t_s, max_gap_s=self.max_gap_s)
+            state_names=tuple(model.state_names), t_s=sample.t_s, max_gap_s=self.max_gap_s,
+            soc_from_voltage=soc_v)
         log = self.node.get_logger()
         if why:
             log.warn(f'not resuming from {self.path}: {why}; starting from the voltage')

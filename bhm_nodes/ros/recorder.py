@@ -160,6 +160,11 @@ class Recorder(Node):
 def open_bag(output: Path) -> Writer:
     """Create the bag directory `output` and open its MCAP writer; a `ConfigError` in one line
     when the file system refuses (a parent that is a file, no permission, a full disk)."""
+    blocking = next((a for a in output.parents if a.exists() and not a.is_dir()), None)
+    if blocking is not None:
+        msg = (f"parameter 'output': cannot create the bag {str(output)!r}: {str(blocking)!r} "
+               'is a file, not a directory')
+        raise ConfigError(msg)
     try:
         output.parent.mkdir(parents=True, exist_ok=True)
         writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)

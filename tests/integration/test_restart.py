@@ -1,5 +1,6 @@
 """An estimator killed with SIGKILL mid-flight: the launch script reports it and restarts it, and
-the new process re-initializes from the voltage under load (no memory of the old one)."""
+the new process, told not to resume from its saved estimate, re-initializes from the voltage
+under load (no memory of the old one). Resuming: tests/nodes/test_crash_recovery.py."""
 from __future__ import annotations
 
 import math
@@ -61,7 +62,8 @@ def test_sigkilled_estimator_is_restarted_and_reinitializes_from_the_voltage(
     desc = tmp_path / 'graph.yaml'
     desc.write_text(yaml.safe_dump({'nodes': [
         {'name': 'estimator', 'executable': 'estimator', 'namespace': '/b1',
-         'parameters': [{'estimator': 'ekf'}], 'on_exit': 'restart', 'max_restarts': 2},
+         'parameters': [{'estimator': 'ekf', 'resume': False}], 'on_exit': 'restart',
+         'max_restarts': 2},
         {'name': 'replay', 'executable': 'sensor_replay', 'namespace': '/b1',
          'parameters': [{'file': str(sample_bag()), 'rate': RATE, 'wait_for_subscribers': 1,
                          'start_delay_s': 1.0}], 'on_exit': 'shutdown'}]}))

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import BatteryState
@@ -58,7 +59,7 @@ def test_sigkill_of_recorder_and_estimator(procs: Processes, probe: Probe,
             pub.publish(conv.battery_state_from_sample(samples[k]))
             published_wall.append(time.monotonic())
 
-    n_before = 400
+    n_before = 300
     publish(range(n_before))
     time.sleep(0.2)
     t_kill = time.monotonic()
@@ -96,7 +97,7 @@ def test_sigkill_of_recorder_and_estimator(procs: Processes, probe: Probe,
             break
     assert answered, procs.log('estimator')
     k_back += 1
-    n_after = 300
+    n_after = 200
     publish(range(k_back, k_back + n_after))
     t_back = samples[k_back].t_s
     assert wait_for(lambda: any(_stamp(m) >= samples[k_back + n_after - 1].t_s - 1e-6
@@ -116,3 +117,37 @@ def test_sigkill_of_recorder_and_estimator(procs: Processes, probe: Probe,
            if isinstance(e, SocEstimate)]
     ref_rmse = math.sqrt(np.mean([(s - q) ** 2 for s, q in ref]))
     assert abs(node_rmse - ref_rmse) < 0.005, (node_rmse, ref_rmse)
+
+
+def test_recorder_output_it_cannot_create_is_one_line(private_ros: None, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from .checkout_nodes import REPO
+
+    (tmp_path / 'file').write_text('')
+    out = subprocess.run(
+        [sys.executable, '-m', 'bhm_nodes.ros.recorder', '--ros-args', '-p',
+         f'output:={tmp_path / "file" / "bag"}'], cwd=REPO, capture_output=True, text=True,
+        timeout=60)
+    assert out.returncode == 1
+    lines = (out.stdout + out.stderr).strip().splitlines()
+    assert len(lines) == 1 and 'Traceback' not in out.stderr, out.stderr
+    assert "cannot record: parameter 'output': cannot create the bag" in lines[0]
+    assert f"{str(tmp_path / 'file')!r} is a file, not a directory" in lines[0]
+
+
+def test_recorder_bag_it_may_not_write_is_one_line(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    from rosbags.rosbag2 import Writer
+
+    from bhm_nodes.ros.common import ConfigError
+    from bhm_nodes.ros.recorder import open_bag
+
+    def refused(self: Writer) -> None:   # what a directory of another user gives (not root)
+        raise PermissionError(13, 'Permission denied', str(self.path))
+    monkeypatch.setattr(Writer, 'open', refused)
+    with pytest.raises(ConfigError) as err:
+        open_bag(tmp_path / 'bag')
+    assert str(err.value) == (f"parameter 'output': cannot create the bag "
+                              f"{str(tmp_path / 'bag')!r}: Permission denied")

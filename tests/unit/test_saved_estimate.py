@@ -80,6 +80,10 @@ def test_refusals_and_bad_files(flight: dict[str, np.ndarray], tmp_path: Path) -
     assert 'a new run' in saved_estimate.refusal(saved, t_s=saved.t_s - 100.0, **mine)
     assert 'at most 60 s resumed' in saved_estimate.refusal(saved, t_s=saved.t_s + 61.0,
                                                             **mine)
+    assert saved_estimate.refusal(saved, t_s=saved.t_s + 5.0, soc_from_voltage=saved.soc - 0.1,
+                                  **mine) == ''
+    assert 'another pack' in saved_estimate.refusal(saved, t_s=saved.t_s + 5.0,
+                                                    soc_from_voltage=saved.soc - 0.5, **mine)
     other = dict(mine, estimator='ukf')
     assert 'estimator ekf' in saved_estimate.refusal(saved, t_s=saved.t_s + 1.0, **other)
     assert saved_estimate.load(tmp_path / 'none.json') == (None, '')
