@@ -4,10 +4,11 @@ An estimator killed in flight (SIGKILL, a crash, the companion computer rebootin
 filter state; started again from the voltage under load, its SOC can be off by several percent
 until the filter settles. The estimator node therefore writes its last estimate (state,
 covariance, the sample it answered) to a small JSON file about once a second, atomically
-(written aside, then renamed), and on start-up resumes from it when it fits the first new sample:
-same battery, model, estimator and state, the sample at most `max_gap_s` after the saved one
-(not before it: a replay from the start is a new run), and its voltage not saying another pack. Across the gap the tracker predicts
-as over any gap between samples, with the mean of the two bounding currents.
+(written aside, then renamed), and on start-up resumes from it when it fits the first new
+sample: same battery, model, estimator and state, the sample at most `max_gap_s` after the
+saved one (not before it: a replay from the start is a new run), and its voltage not saying
+another pack. Across the gap the tracker predicts as over any gap between samples, with the
+mean of the two bounding currents.
 
 A file survives what a latched topic does not: the publisher's transient-local sample dies with
 the process that holds it.
@@ -112,8 +113,8 @@ def load(path: Path) -> tuple[SavedEstimate | None, str]:
 
 
 # A first voltage this far (in SOC) from the saved estimate is another pack, not the same one
-# a minute later: the voltage under load alone is off by up to ~0.1 (docs/design.md, Start
-# under load), a minute of flight moves the SOC by a few percent.
+# a minute later: a minute of flight moves the SOC by a few percent, and the SOC read from one
+# voltage under load (polarization taken as settled) is off by several percent, not tens.
 MAX_SOC_JUMP = 0.3
 
 

@@ -94,7 +94,8 @@ class BagReader:
             self._unfinished = [f for f in files if not _finished(f)]
             if self._unfinished:
                 why = 'no metadata.yaml, ' if no_metadata else ''
-                self.recovered = f'{self.path}: an unfinished bag ({why}an MCAP without its summary)'
+                self.recovered = (f'{self.path}: an unfinished bag ({why}an MCAP without its '
+                                  'summary)')
             else:   # finished MCAP files, only the metadata.yaml missing: nothing lost
                 self._reader = AnyReader(files, default_typestore=self.store)
         else:

@@ -284,7 +284,8 @@ def run(desc: Description, *, out: TextIO = sys.stdout) -> int:
                     stop_requested.set()
                     break
             else:
-                log(f'started {", ".join(f"{p.spec.name} (pid {p.proc.pid})" for p in procs if p.proc)}')
+                log('started ' + ', '.join(f'{p.spec.name} (pid {p.proc.pid})'
+                                           for p in procs if p.proc))
             while not stop_requested.is_set():
                 for p in procs:
                     code = p.poll()

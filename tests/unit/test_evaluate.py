@@ -200,8 +200,8 @@ def _flight_then(tmp_path: Path, name: str, end_power_w: float) -> Path:
     battery = load_battery(packaged_battery_file())
     cell = TruthCell(ocv=battery.model.ocv, capacity_ah=battery.capacity_ah,
                      series=battery.series, initial_soc=0.6)
-    power = np.concatenate([np.full(3000, 450.0), np.full(1800, end_power_w)])
-    truth = simulate_power(cell, power, 0.1)
+    power = np.concatenate([np.full(300, 450.0), np.full(180, end_power_w)])
+    truth = simulate_power(cell, power, 1.0)   # 1 Hz: cheap, predictions every 10 s all the same
     path = tmp_path / f'{name}.csv'
     rows = ['time_s,voltage_v,current_a,soc_true']
     rows += [f'{t:.1f},{v:.4f},{i:.3f},{s:.6f}' for t, v, i, s in zip(
@@ -216,8 +216,8 @@ def test_recording_ending_in_a_rest_or_a_charge(tmp_path: Path, end_power_w: flo
     out = tmp_path / 'ev'
     assert main([str(csv), '--output', str(out), '--quiet']) == 0
     metrics = json.loads((out / 'metrics.json').read_text())
-    assert metrics['samples'] == 4800 and metrics['soc_rmse'] < 0.05
-    assert len((out / 'estimates.csv').read_text().splitlines()) == 4801
+    assert metrics['samples'] == 480 and metrics['soc_rmse'] < 0.05
+    assert len((out / 'estimates.csv').read_text().splitlines()) == 481
     assert len((out / 'predictions.csv').read_text().splitlines()) > 10
     assert (out / 'rul.png').stat().st_size > 10_000
 
