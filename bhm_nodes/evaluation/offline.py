@@ -65,12 +65,13 @@ class EstimateSeries:
     soc: list[float] = field(default_factory=list)
     soc_std: list[float] = field(default_factory=list)
     soc_true: list[float] = field(default_factory=list)
-    _seen: int = 0
+    seen: int = 0
 
     def add(self, estimate: SocEstimate, soc_true: float) -> None:
-        """Offer one estimate (kept if it falls on the stride)."""
-        self._seen += 1
-        if (self._seen - 1) % self.stride:
+        """Offer the next estimate, kept if it falls on the stride (a caller may count one
+        off the stride in `seen` itself instead)."""
+        self.seen += 1
+        if (self.seen - 1) % self.stride:
             return
         self.t_s.append(estimate.t_s)
         self.soc.append(estimate.soc)
@@ -174,26 +175,8 @@ def prognostic_summary(predictions: list[EodPrediction], method: str, *, t0_s: f
     }
 
 
-class _Errors:
-    """Running RMSE and largest absolute error over the pairs where both are finite."""
-
-    def __init__(self) -> None:
-        self.n = 0
-        self.sum_sq = 0.0
-        self.max_abs = 0.0
-
-    def add(self, estimate: float, truth: float) -> None:
-        d = estimate - truth
-        if math.isfinite(d):
-            self.n += 1
-            self.sum_sq += d * d
-            self.max_abs = max(self.max_abs, abs(d))
-
-    def rmse(self) -> float | None:
-        return math.sqrt(self.sum_sq / self.n) if self.n else None
-
-    def largest(self) -> float | None:
-        return self.max_abs if self.n else None
+def _rmse(sum_sq: float, n: int) -> float | None:
+    return math.sqrt(sum_sq / n) if n else None
 
 
 # Skipped samples listed in an Evaluation (all are counted): the first ones tell the story.
@@ -221,7 +204,11 @@ def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
     predictions: list[EodPrediction] = []
     skipped: list[tuple[float, str]] = []
     series = EstimateSeries(limit=series_points)
-    soc_errors, voltage_errors = _Errors(), _Errors()
+    # Running sums of the errors over the pairs where both are finite (the per-sample loop
+    # runs hundreds of thousands of times: plain locals, no calls).
+    soc_n = v_n = 0
+    soc_sq = soc_max = v_sq = 0.0
+    isfinite = math.isfinite
     n_samples = n_estimates = n_skipped = 0
     t0 = eod_true = math.nan
     last: SocEstimate | None = None
@@ -240,11 +227,21 @@ def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
                         sink.begin(t0, tracker.model.state_names)
                 last = result
                 n_estimates += 1
-                soc_errors.add(result.soc, last_truth)
-                voltage_errors.add(result.voltage_pred_v, result.voltage_v)
-                if result.voltage_v <= v_eod and math.isnan(eod_true):
+                d = result.soc - last_truth
+                if isfinite(d):
+                    soc_n += 1
+                    soc_sq += d * d
+                    soc_max = max(soc_max, abs(d))
+                d = result.voltage_pred_v - result.voltage_v
+                if isfinite(d):
+                    v_n += 1
+                    v_sq += d * d
+                if result.voltage_v <= v_eod and eod_true != eod_true:   # the first crossing
                     eod_true = result.t_s - t0
-                series.add(result, last_truth)
+                if series.seen % series.stride:
+                    series.seen += 1
+                else:
+                    series.add(result, last_truth)
                 if sink is not None:
                     sink.add(result, last_truth)
                 if keep_estimates:
@@ -267,9 +264,9 @@ def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
     result_metrics: dict[str, Any] = {
         'samples': n_samples, 'estimates': n_estimates, 'skipped': n_skipped,
         'estimator': config.tracker.estimator, 'battery': battery.name,
-        'voltage_rmse_v': voltage_errors.rmse(),
-        'soc_rmse': soc_errors.rmse(),
-        'soc_max_abs_error': soc_errors.largest(),
+        'voltage_rmse_v': _rmse(v_sq, v_n),
+        'soc_rmse': _rmse(soc_sq, soc_n),
+        'soc_max_abs_error': soc_max if soc_n else None,
         'soc_final': float(last.soc),
         'soc_true_final': last_truth if math.isfinite(last_truth) else None,
         'eod_true_s': eod_true if math.isfinite(eod_true) else None,
