@@ -47,11 +47,13 @@ FloatArray = NDArray[np.float64]
 
 class EstimatesCsv:
     """`estimates.csv` written as the estimates come (an `EstimateSink` of `evaluate`): one
-    row per used sample, with the filter state in the model's state names."""
+    row per used sample, with the filter state in the model's state names. Written aside
+    (`.part`) and renamed by `close(complete=True)`: a run that fails leaves no half file."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.handle = path.open('w', newline='', encoding='utf-8')
+        self.part = path.with_name(path.name + '.part')
+        self.handle = self.part.open('w', newline='', encoding='utf-8')
         self.out = csv.writer(self.handle)
         self.t0_s = 0.0
 
@@ -67,8 +69,12 @@ class EstimatesCsv:
                            f'{e.innovation_v:.5f}', '' if math.isnan(truth) else f'{truth:.6f}',
                            e.status, e.status_message] + [f'{v:.6g}' for v in e.state])
 
-    def close(self) -> None:
+    def close(self, *, complete: bool) -> None:
         self.handle.close()
+        if complete:
+            self.part.replace(self.path)
+        else:
+            self.part.unlink(missing_ok=True)
 
 
 def write_predictions(path: Path, ev: Evaluation) -> None:
@@ -205,8 +211,10 @@ def run_one(chunks: Iterable[Recording], battery: Battery, config: EvaluationCon
                   leave=False) as bar:
             ev = evaluate(chunks, battery, config, progress=bar.update, sink=sink,
                           keep_estimates=False)
-    finally:
-        sink.close()
+    except BaseException:   # a bad row in the middle of the file: no half estimates.csv
+        sink.close(complete=False)
+        raise
+    sink.close(complete=True)
     write_predictions(out_dir / 'predictions.csv', ev)
     (out_dir / 'metrics.json').write_text(json.dumps(ev.metrics, indent=2) + '\n',
                                           encoding='utf-8')

@@ -97,6 +97,24 @@ def test_bad_arguments(flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureF
     assert message in capsys.readouterr().err
 
 
+def test_a_bad_row_past_the_first_chunk_leaves_no_half_results(
+        flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from bhm_nodes.recordings import recording
+
+    lines = flight_csv.read_text().splitlines()
+    bad = tmp_path / 'bad.csv'
+    bad.write_text('\n'.join(lines[:-5] + ['1e9,volts,2.0'] + lines[-5:]) + '\n')
+    # Chunks of 100 rows: the bad row comes long after estimates were written.
+    original = recording.iter_csv
+    monkeypatch.setattr(recording, 'iter_csv',
+                        lambda path, **kw: original(path, **dict(kw, chunk_rows=100)))
+    out = tmp_path / 'ev'
+    assert main([str(bad), '--output', str(out), '--quiet']) == 2
+    assert f'bad.csv:{len(lines) - 4}: column voltage_v is not a number' in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == []
+
+
 def test_unusable_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     csv = tmp_path / 'f.csv'
     csv.write_text('time_s,voltage_v,current_a\n0,nan,1\n1,nan,1\n')
