@@ -133,8 +133,10 @@ class Recorder(Node):
         storage = self.writer.storage if self.writer is not None else None
         if storage is None or self.unflushed_since_ns is None:
             return
-        # rosbags' MCAP writer (pinned in requirements) keeps the chunk in memory until 1 MiB.
-        storage.close_chunk()
+        # rosbags' MCAP writer (pinned in requirements) keeps the chunk in memory until 1 MiB
+        # (and then closes it itself, without flushing the file).
+        if storage.chunk.bio.tell():
+            storage.close_chunk()
         storage.bio.flush()
         self.unflushed_since_ns = None
 
