@@ -61,31 +61,64 @@ class EstimateSeries:
 
     limit: int = 20000
     stride: int = 1
-    t_s: list[float] = field(default_factory=list)
-    soc: list[float] = field(default_factory=list)
-    soc_std: list[float] = field(default_factory=list)
-    soc_true: list[float] = field(default_factory=list)
+    t_s: FloatArray = field(default_factory=lambda: np.empty(0))
+    soc: FloatArray = field(default_factory=lambda: np.empty(0))
+    soc_std: FloatArray = field(default_factory=lambda: np.empty(0))
+    soc_true: FloatArray = field(default_factory=lambda: np.empty(0))
     seen: int = 0
 
-    def add(self, estimate: SocEstimate, soc_true: float) -> None:
-        """Offer the next estimate, kept if it falls on the stride (a caller may count one
-        off the stride in `seen` itself instead)."""
-        self.seen += 1
-        if (self.seen - 1) % self.stride:
-            return
-        self.t_s.append(estimate.t_s)
-        self.soc.append(estimate.soc)
-        self.soc_std.append(estimate.soc_std)
-        self.soc_true.append(soc_true)
-        if len(self.t_s) > self.limit:
-            for column in (self.t_s, self.soc, self.soc_std, self.soc_true):
-                del column[1::2]
+    def add(self, t_s: FloatArray, soc: FloatArray, soc_std: FloatArray,
+            soc_true: FloatArray) -> None:
+        """Offer the next estimates, in order (those on the stride are kept)."""
+        keep = np.flatnonzero((self.seen + np.arange(len(t_s))) % self.stride == 0)
+        self.seen += len(t_s)
+        self.t_s = np.concatenate([self.t_s, t_s[keep]])
+        self.soc = np.concatenate([self.soc, soc[keep]])
+        self.soc_std = np.concatenate([self.soc_std, soc_std[keep]])
+        self.soc_true = np.concatenate([self.soc_true, soc_true[keep]])
+        while len(self.t_s) > self.limit:   # the kept points are multiples of the stride from 0
+            self.t_s, self.soc = self.t_s[::2], self.soc[::2]
+            self.soc_std, self.soc_true = self.soc_std[::2], self.soc_true[::2]
             self.stride *= 2
 
     def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """`(t_s, soc, soc_std, soc_true)` as arrays."""
-        return (np.array(self.t_s), np.array(self.soc), np.array(self.soc_std),
-                np.array(self.soc_true))
+        return self.t_s, self.soc, self.soc_std, self.soc_true
+
+
+class _Accumulated:
+    """What the metrics need of the estimates, accumulated a block of estimates at a time
+    (vectorized: the per-sample loop only appends a tuple): the running sums of the SOC and
+    voltage errors over the pairs where both are finite, the first cut-off crossing, the series
+    for the plots."""
+
+    BLOCK = 4096
+
+    def __init__(self, v_eod_v: float, series: EstimateSeries) -> None:
+        self.v_eod_v = v_eod_v
+        self.series = series
+        self.soc_n = self.v_n = 0
+        self.soc_sq = self.soc_max = self.v_sq = 0.0
+        self.eod_crossing_s = math.nan   # stamp of the first estimate at or below the cut-off
+
+    def add(self, rows: list[tuple[float, float, float, float, float, float]]) -> None:
+        """Rows of `(t_s, soc, soc_std, voltage_pred_v, voltage_v, soc_true)`."""
+        if not rows:
+            return
+        t, soc, std, v_pred, v, truth = np.array(rows, dtype=float).T
+        d = (soc - truth)[np.isfinite(soc - truth)]
+        if d.size:
+            self.soc_n += d.size
+            self.soc_sq += float(np.sum(d * d))
+            self.soc_max = max(self.soc_max, float(np.max(np.abs(d))))
+        d = (v_pred - v)[np.isfinite(v_pred - v)]
+        self.v_n += d.size
+        self.v_sq += float(np.sum(d * d))
+        if math.isnan(self.eod_crossing_s):
+            below = np.flatnonzero(v <= self.v_eod_v)
+            if below.size:
+                self.eod_crossing_s = float(t[below[0]])
+        self.series.add(t, soc, std, truth)
 
 
 @dataclass
@@ -204,13 +237,10 @@ def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
     predictions: list[EodPrediction] = []
     skipped: list[tuple[float, str]] = []
     series = EstimateSeries(limit=series_points)
-    # Running sums of the errors over the pairs where both are finite (the per-sample loop
-    # runs hundreds of thousands of times: plain locals, no calls).
-    soc_n = v_n = 0
-    soc_sq = soc_max = v_sq = 0.0
-    isfinite = math.isfinite
+    accumulated = _Accumulated(v_eod, series)
+    rows: list[tuple[float, float, float, float, float, float]] = []
     n_samples = n_estimates = n_skipped = 0
-    t0 = eod_true = math.nan
+    t0 = math.nan
     last: SocEstimate | None = None
     last_truth = math.nan
     source = ''
@@ -227,21 +257,11 @@ def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
                         sink.begin(t0, tracker.model.state_names)
                 last = result
                 n_estimates += 1
-                d = result.soc - last_truth
-                if isfinite(d):
-                    soc_n += 1
-                    soc_sq += d * d
-                    soc_max = max(soc_max, abs(d))
-                d = result.voltage_pred_v - result.voltage_v
-                if isfinite(d):
-                    v_n += 1
-                    v_sq += d * d
-                if result.voltage_v <= v_eod and eod_true != eod_true:   # the first crossing
-                    eod_true = result.t_s - t0
-                if series.seen % series.stride:
-                    series.seen += 1
-                else:
-                    series.add(result, last_truth)
+                rows.append((result.t_s, result.soc, result.soc_std, result.voltage_pred_v,
+                             result.voltage_v, last_truth))
+                if len(rows) == accumulated.BLOCK:
+                    accumulated.add(rows)
+                    rows = []
                 if sink is not None:
                     sink.add(result, last_truth)
                 if keep_estimates:
@@ -255,6 +275,8 @@ def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
             n_samples += 1
             if progress is not None and n_samples % 1000 == 0:
                 progress(1000)
+    accumulated.add(rows)
+    eod_true = accumulated.eod_crossing_s - t0
     if progress is not None:
         progress(n_samples % 1000)
     if last is None:
@@ -264,9 +286,9 @@ def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
     result_metrics: dict[str, Any] = {
         'samples': n_samples, 'estimates': n_estimates, 'skipped': n_skipped,
         'estimator': config.tracker.estimator, 'battery': battery.name,
-        'voltage_rmse_v': _rmse(v_sq, v_n),
-        'soc_rmse': _rmse(soc_sq, soc_n),
-        'soc_max_abs_error': soc_max if soc_n else None,
+        'voltage_rmse_v': _rmse(accumulated.v_sq, accumulated.v_n),
+        'soc_rmse': _rmse(accumulated.soc_sq, accumulated.soc_n),
+        'soc_max_abs_error': accumulated.soc_max if accumulated.soc_n else None,
         'soc_final': float(last.soc),
         'soc_true_final': last_truth if math.isfinite(last_truth) else None,
         'eod_true_s': eod_true if math.isfinite(eod_true) else None,
