@@ -1,8 +1,9 @@
 """Offline evaluation of a recording: the nodes' core run over a whole file.
 
 `evaluate(recording, battery, config)` runs `SocTracker` and `Prognoser` over the samples in
-order, exactly as the estimator and prognoser nodes do (the prognoser at time t sees only data up
-to t), and computes the accuracy metrics (SOC and voltage RMSE, EOD and RUL errors at lambda),
+order (of a `Recording`, or of its chunks as `iter_recording` reads them, in bounded memory),
+exactly as the estimator and prognoser nodes do (the prognoser at time t sees only data up to
+t), and computes the accuracy metrics (SOC and voltage RMSE, EOD and RUL errors at lambda),
 and per prediction method the prognostic metrics (`metrics`: alpha-lambda accuracy,
 prognostic horizon, relative accuracy, calibration) under `metrics['prognostics']`. No ROS.
 Definitions: docs/equations.md, Accuracy and prognostic metrics; the keys of `metrics.json`:
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,19 +41,100 @@ class EvaluationConfig:
             raise ValueError(msg)
 
 
+class EstimateSink(Protocol):
+    """Where `evaluate` hands every estimate as it is made (the estimates CSV of bhm-evaluate)."""
+
+    def begin(self, t0_s: float, state_names: tuple[str, ...]) -> None:
+        """Before the first estimate: its time, and the names of the filter state."""
+
+    def add(self, estimate: SocEstimate, soc_true: float) -> None:
+        """One estimate and the true SOC at its sample (NaN if unknown)."""
+
+
+@dataclass
+class EstimateSeries:
+    """The estimates thinned to at most `limit` points, evenly in sample order (for plots).
+
+    Every `stride`-th estimate is kept; when `limit` is passed, every other kept point goes
+    and the stride doubles, so a long recording is drawn from a bounded number of points.
+    """
+
+    limit: int = 20000
+    stride: int = 1
+    t_s: FloatArray = field(default_factory=lambda: np.empty(0))
+    soc: FloatArray = field(default_factory=lambda: np.empty(0))
+    soc_std: FloatArray = field(default_factory=lambda: np.empty(0))
+    soc_true: FloatArray = field(default_factory=lambda: np.empty(0))
+    seen: int = 0
+
+    def add(self, t_s: FloatArray, soc: FloatArray, soc_std: FloatArray,
+            soc_true: FloatArray) -> None:
+        """Offer the next estimates, in order (those on the stride are kept)."""
+        keep = np.flatnonzero((self.seen + np.arange(len(t_s))) % self.stride == 0)
+        self.seen += len(t_s)
+        self.t_s = np.concatenate([self.t_s, t_s[keep]])
+        self.soc = np.concatenate([self.soc, soc[keep]])
+        self.soc_std = np.concatenate([self.soc_std, soc_std[keep]])
+        self.soc_true = np.concatenate([self.soc_true, soc_true[keep]])
+        while len(self.t_s) > self.limit:   # the kept points are multiples of the stride from 0
+            self.t_s, self.soc = self.t_s[::2], self.soc[::2]
+            self.soc_std, self.soc_true = self.soc_std[::2], self.soc_true[::2]
+            self.stride *= 2
+
+    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """`(t_s, soc, soc_std, soc_true)` as arrays."""
+        return self.t_s, self.soc, self.soc_std, self.soc_true
+
+
+class _Accumulated:
+    """What the metrics need of the estimates, accumulated a block of estimates at a time
+    (vectorized: the per-sample loop only appends a tuple): the running sums of the SOC and
+    voltage errors over the pairs where both are finite, the first cut-off crossing, the series
+    for the plots."""
+
+    BLOCK = 4096
+
+    def __init__(self, v_eod_v: float, series: EstimateSeries) -> None:
+        self.v_eod_v = v_eod_v
+        self.series = series
+        self.soc_n = self.v_n = 0
+        self.soc_sq = self.soc_max = self.v_sq = 0.0
+        self.eod_crossing_s = math.nan   # stamp of the first estimate at or below the cut-off
+
+    def add(self, rows: list[tuple[float, float, float, float, float, float]]) -> None:
+        """Rows of `(t_s, soc, soc_std, voltage_pred_v, voltage_v, soc_true)`."""
+        if not rows:
+            return
+        t, soc, std, v_pred, v, truth = np.array(rows, dtype=float).T
+        d = (soc - truth)[np.isfinite(soc - truth)]
+        if d.size:
+            self.soc_n += d.size
+            self.soc_sq += float(np.sum(d * d))
+            self.soc_max = max(self.soc_max, float(np.max(np.abs(d))))
+        d = (v_pred - v)[np.isfinite(v_pred - v)]
+        self.v_n += d.size
+        self.v_sq += float(np.sum(d * d))
+        if math.isnan(self.eod_crossing_s):
+            below = np.flatnonzero(v <= self.v_eod_v)
+            if below.size:
+                self.eod_crossing_s = float(t[below[0]])
+        self.series.add(t, soc, std, truth)
+
+
 @dataclass
 class Evaluation:
     """Estimates and predictions over a recording, with their metrics."""
 
     t0_s: float
-    estimates: list[SocEstimate]
-    soc_true: FloatArray               # per estimate, NaN where unknown
+    estimates: list[SocEstimate]       # empty unless kept (`evaluate`'s keep_estimates)
+    soc_true: FloatArray               # per kept estimate, NaN where unknown
     predictions: list[EodDistribution]
-    skipped: list[tuple[float, str]]
+    skipped: list[tuple[float, str]]   # the first MAX_SKIPPED_LISTED (metrics: how many)
     eod_true_s: float                  # from t0; NaN when the recording never reaches the cut-off
     v_eod_v: float
     metrics: dict[str, Any]
     state_names: tuple[str, ...] = ()   # of the filtered model (a joint estimator adds r0_scale)
+    series: EstimateSeries = field(default_factory=EstimateSeries)
 
 
 def point_eod_s(prediction: EodDistribution) -> float:
@@ -126,52 +208,93 @@ def prognostic_summary(predictions: list[EodDistribution], method: str, *, t0_s:
     }
 
 
-def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *,
-             progress: Callable[[int], None] | None = None) -> Evaluation:
-    """Run the estimator and the prognoser over `recording`; `progress(n)` per 1000 samples."""
+def _rmse(sum_sq: float, n: int) -> float | None:
+    return math.sqrt(sum_sq / n) if n else None
+
+
+# Skipped samples listed in an Evaluation (all are counted): the first ones tell the story.
+MAX_SKIPPED_LISTED = 1000
+
+
+def evaluate(recording: Recording | Iterable[Recording], battery: Battery,
+             config: EvaluationConfig, *, progress: Callable[[int], None] | None = None,
+             sink: EstimateSink | None = None, keep_estimates: bool = True,
+             series_points: int = 20000) -> Evaluation:
+    """Run the estimator and the prognoser over `recording`; `progress(n)` per 1000 samples.
+
+    `recording` is a `Recording` or its chunks in order (`iter_recording`): the samples are
+    processed as they come, so memory stays bounded when the estimates go to `sink` and are not
+    kept (`keep_estimates=False`; `Evaluation.estimates` and `soc_true` are then empty). The
+    metrics are accumulated as the estimates come; `Evaluation.series` holds at most
+    `series_points` of them for plots; the predictions (one per method and period) are kept.
+    """
+    chunks = [recording] if isinstance(recording, Recording) else recording
     tracker = SocTracker(battery, config.tracker)
     prognoser = Prognoser(battery, config.prognoser)
+    v_eod = prognoser.v_eod_v
     estimates: list[SocEstimate] = []
     truth: list[float] = []
     predictions: list[EodDistribution] = []
     skipped: list[tuple[float, str]] = []
-    soc_true = recording.soc_true
-    for k, sample in enumerate(recording.samples()):
-        result = tracker.update(sample)
-        if isinstance(result, SocEstimate):
-            estimates.append(result)
-            truth.append(float(soc_true[k]) if soc_true is not None else math.nan)
-            predictions.extend(prognoser.update(result))
-        else:
-            skipped.append((result.t_s, result.reason))
-        if progress is not None and k % 1000 == 999:
-            progress(1000)
+    series = EstimateSeries(limit=series_points)
+    accumulated = _Accumulated(v_eod, series)
+    rows: list[tuple[float, float, float, float, float, float]] = []
+    n_samples = n_estimates = n_skipped = 0
+    t0 = math.nan
+    last: SocEstimate | None = None
+    last_truth = math.nan
+    source = ''
+    for chunk in chunks:
+        source = source or chunk.source
+        soc_true = chunk.soc_true
+        for k, sample in enumerate(chunk.samples()):
+            result = tracker.update(sample)
+            if isinstance(result, SocEstimate):
+                last_truth = float(soc_true[k]) if soc_true is not None else math.nan
+                if last is None:
+                    t0 = result.t_s
+                    if sink is not None:
+                        sink.begin(t0, tracker.model.state_names)
+                last = result
+                n_estimates += 1
+                rows.append((result.t_s, result.soc, result.soc_std, result.voltage_pred_v,
+                             result.voltage_v, last_truth))
+                if len(rows) == accumulated.BLOCK:
+                    accumulated.add(rows)
+                    rows = []
+                if sink is not None:
+                    sink.add(result, last_truth)
+                if keep_estimates:
+                    estimates.append(result)
+                    truth.append(last_truth)
+                predictions.extend(prognoser.update(result))
+            else:
+                n_skipped += 1
+                if len(skipped) < MAX_SKIPPED_LISTED:
+                    skipped.append((result.t_s, result.reason))
+            n_samples += 1
+            if progress is not None and n_samples % 1000 == 0:
+                progress(1000)
+    accumulated.add(rows)
+    eod_true = accumulated.eod_crossing_s - t0
     if progress is not None:
-        progress(len(recording) % 1000)
-    if not estimates:
-        msg = f'{recording.source}: no usable sample (first problem: {skipped[0][1]})'
+        progress(n_samples % 1000)
+    if last is None:
+        first = skipped[0][1] if skipped else 'the recording is empty'
+        msg = f'{source}: no usable sample (first problem: {first})'
         raise ValueError(msg)
-    t0 = estimates[0].t_s
-    t = np.array([e.t_s for e in estimates])
-    v = np.array([e.voltage_v for e in estimates])
-    eod_true = metrics.first_crossing(t, v, prognoser.v_eod_v) - t0
-    soc = np.array([e.soc for e in estimates])
-    true = np.array(truth)
     result_metrics: dict[str, Any] = {
-        'samples': len(recording), 'estimates': len(estimates), 'skipped': len(skipped),
+        'samples': n_samples, 'estimates': n_estimates, 'skipped': n_skipped,
         'estimator': config.tracker.estimator, 'battery': battery.name,
-        'voltage_rmse_v': metrics.rmse([e.voltage_pred_v for e in estimates], v),
-        'soc_rmse': metrics.rmse(soc, true),
-        'soc_max_abs_error': metrics.max_abs_error(soc, true),
-        'soc_final': float(soc[-1]),
-        'soc_true_final': float(true[-1]) if np.isfinite(true[-1]) else None,
+        'voltage_rmse_v': _rmse(accumulated.v_sq, accumulated.v_n),
+        'soc_rmse': _rmse(accumulated.soc_sq, accumulated.soc_n),
+        'soc_max_abs_error': accumulated.soc_max if accumulated.soc_n else None,
+        'soc_final': float(last.soc),
+        'soc_true_final': last_truth if math.isfinite(last_truth) else None,
         'eod_true_s': eod_true if math.isfinite(eod_true) else None,
-        'v_eod_v': prognoser.v_eod_v,
+        'v_eod_v': v_eod,
         'reinitializations': tracker.reinitializations,
     }
-    for key in ('soc_rmse', 'soc_max_abs_error', 'voltage_rmse_v'):
-        if not math.isfinite(result_metrics[key]):
-            result_metrics[key] = None
     methods = config.prognoser.methods
     if math.isfinite(eod_true) and eod_true > 0:
         per_method = {m: _lambda_errors(predictions, m, t0, eod_true) for m in methods}
@@ -189,6 +312,7 @@ def evaluate(recording: Recording, battery: Battery, config: EvaluationConfig, *
         result_metrics['prognostics'] = {}
     result_metrics['alpha'] = config.alpha
     result_metrics['method'] = methods[0]
-    return Evaluation(t0_s=t0, estimates=estimates, soc_true=true, predictions=predictions,
-                      skipped=skipped, eod_true_s=eod_true, v_eod_v=prognoser.v_eod_v,
-                      metrics=result_metrics, state_names=tracker.model.state_names)
+    return Evaluation(t0_s=t0, estimates=estimates, soc_true=np.array(truth),
+                      predictions=predictions, skipped=skipped, eod_true_s=eod_true,
+                      v_eod_v=v_eod, metrics=result_metrics,
+                      state_names=tracker.model.state_names, series=series)

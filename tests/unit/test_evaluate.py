@@ -97,6 +97,24 @@ def test_bad_arguments(flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureF
     assert message in capsys.readouterr().err
 
 
+def test_a_bad_row_past_the_first_chunk_leaves_no_half_results(
+        flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from bhm_nodes.recordings import recording
+
+    lines = flight_csv.read_text().splitlines()
+    bad = tmp_path / 'bad.csv'
+    bad.write_text('\n'.join(lines[:-5] + ['1e9,volts,2.0'] + lines[-5:]) + '\n')
+    # Chunks of 100 rows: the bad row comes long after estimates were written.
+    original = recording.iter_csv
+    monkeypatch.setattr(recording, 'iter_csv',
+                        lambda path, **kw: original(path, **dict(kw, chunk_rows=100)))
+    out = tmp_path / 'ev'
+    assert main([str(bad), '--output', str(out), '--quiet']) == 2
+    assert f'bad.csv:{len(lines) - 4}: column voltage_v is not a number' in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == []
+
+
 def test_unusable_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     csv = tmp_path / 'f.csv'
     csv.write_text('time_s,voltage_v,current_a\n0,nan,1\n1,nan,1\n')
@@ -247,3 +265,74 @@ def test_namespaced_bag_is_scored(flight_csv: Path, tmp_path: Path,
     assert main([str(bag), '--output', str(tmp_path / 'o2'), '--truth-topic', '/nope']) == 2
     err = capsys.readouterr().err
     assert "truth topic '/nope' is not in the bag" in err and 'Traceback' not in err
+
+
+def _flight_then(tmp_path: Path, name: str, end_power_w: float) -> Path:
+    """Five minutes of flight, then three minutes at `end_power_w` (0: a rest, < 0: a charge)."""
+    battery = load_battery(packaged_battery_file())
+    cell = TruthCell(ocv=battery.model.ocv, capacity_ah=battery.capacity_ah,
+                     series=battery.series, initial_soc=0.6)
+    power = np.concatenate([np.full(300, 450.0), np.full(180, end_power_w)])
+    truth = simulate_power(cell, power, 1.0)   # 1 Hz: cheap, predictions every 10 s all the same
+    path = tmp_path / f'{name}.csv'
+    rows = ['time_s,voltage_v,current_a,soc_true']
+    rows += [f'{t:.1f},{v:.4f},{i:.3f},{s:.6f}' for t, v, i, s in zip(
+        truth['t_s'], truth['voltage_v'], truth['current_a'], truth['soc'])]
+    path.write_text('\n'.join(rows) + '\n')
+    return path
+
+
+@pytest.mark.parametrize('end_power_w', [0.0, -300.0], ids=['rest', 'charge'])
+def test_recording_ending_in_a_rest_or_a_charge(tmp_path: Path, end_power_w: float) -> None:
+    csv = _flight_then(tmp_path, 'flight', end_power_w)
+    out = tmp_path / 'ev'
+    assert main([str(csv), '--output', str(out), '--quiet']) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['samples'] == 480 and metrics['soc_rmse'] < 0.05
+    assert len((out / 'estimates.csv').read_text().splitlines()) == 481
+    assert len((out / 'predictions.csv').read_text().splitlines()) > 10
+    assert (out / 'rul.png').stat().st_size > 10_000
+
+
+def test_a_plot_that_fails_is_skipped_with_a_warning(
+        flight_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import bhm_nodes.tools.evaluate as tool
+
+    def broken(*_: object) -> None:
+        raise ValueError('no way')
+    monkeypatch.setattr(tool, 'plot_rul', broken)
+    out = tmp_path / 'ev'
+    assert main([str(flight_csv), '--output', str(out), '--quiet']) == 0
+    assert 'warning: rul.png not drawn: ValueError: no way' in capsys.readouterr().err
+    assert not (out / 'rul.png').exists() and (out / 'soc.png').exists()
+    assert json.loads((out / 'metrics.json').read_text())['eod_true_s'] > 100.0
+
+
+def test_output_under_a_file_is_one_line(flight_csv: Path, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / 'file').write_text('')
+    assert main([str(flight_csv), '--output', str(tmp_path / 'file' / 'ev'), '--quiet']) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('bhm-evaluate: cannot write the results: Not a directory')
+    assert len(err.splitlines()) == 1
+
+
+def test_chunks_evaluate_as_the_whole_recording(flight_csv: Path) -> None:
+    """The stream of chunks gives the metrics of the whole recording, and the plot series
+    stays within its limit, evenly thinned."""
+    from bhm_nodes.evaluation.offline import EvaluationConfig, evaluate
+    from bhm_nodes.recordings.recording import iter_recording, read_recording
+
+    battery = load_battery(packaged_battery_file())
+    whole = evaluate(read_recording(flight_csv), battery, EvaluationConfig())
+    chunks = list(iter_recording(flight_csv, chunk_rows=333))
+    assert len(chunks) > 3 and max(len(c) for c in chunks) == 333
+    streamed = evaluate(iter(chunks), battery, EvaluationConfig(), keep_estimates=False,
+                        series_points=100)
+    assert streamed.metrics == whole.metrics and streamed.estimates == []
+    assert whole.metrics['soc_rmse'] == pytest.approx(float(np.sqrt(np.mean(
+        (np.array([e.soc for e in whole.estimates]) - whole.soc_true) ** 2))), rel=1e-12)
+    t = np.array(streamed.series.t_s)
+    assert 50 <= len(t) <= 100 and np.ptp(np.diff(t)) < 1e-6 * np.ptp(t)
+    assert t[0] == whole.estimates[0].t_s
