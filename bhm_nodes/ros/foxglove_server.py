@@ -21,7 +21,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from bhm_nodes.recordings.recording import typestore
-from bhm_nodes.ros.common import ConfigError, Param, Throttle, declare, run_node
+from bhm_nodes.ros.common import (ConfigError, Param, Throttle, declare, node_arguments,
+                                  run_node)
 
 PARAMS = (
     Param('host', '0.0.0.0', 'address to listen on (0.0.0.0 = every interface, so that a '
@@ -132,7 +133,7 @@ class FoxgloveServer(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `foxglove_server`."""
-    return run_node('foxglove_server', FoxgloveServer, args)
+    return run_node('foxglove_server', FoxgloveServer, node_arguments('foxglove_server', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':

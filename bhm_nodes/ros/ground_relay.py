@@ -20,7 +20,8 @@ from bhm_msgs.msg import EodPrediction as EodPredictionMsg
 from bhm_msgs.msg import SocEstimate as SocEstimateMsg
 from bhm_nodes.ground_station.decimation import Decimator
 from bhm_nodes.ros import conversions as conv
-from bhm_nodes.ros.common import ConfigError, INTERNAL_QOS, OUTPUT_QOS, Param, declare, run_node
+from bhm_nodes.ros.common import (ConfigError, INTERNAL_QOS, OUTPUT_QOS, Param, declare,
+                                  node_arguments, run_node)
 
 GROUND_PREFIX = 'bhm/ground'
 
@@ -94,7 +95,7 @@ class GroundRelay(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script `ground_relay`."""
-    return run_node('ground_relay', GroundRelay, args)
+    return run_node('ground_relay', GroundRelay, node_arguments('ground_relay', __doc__, PARAMS, args))
 
 
 if __name__ == '__main__':
