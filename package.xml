@@ -35,6 +35,7 @@
        package's own rosdep source, rosdep/bhm_nodes.yaml (README, "Building in a ROS workspace"). -->
   <exec_depend>python3-numba-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-pymavlink-pip</exec_depend>
   <exec_depend>python3-pyulog-pip</exec_depend>
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>

@@ -104,6 +104,7 @@ RESUME_PARAMS = (
           'most this long after it (s, stamps); else the filter starts from the voltage',
           0.0, 86400.0),
 )
+PARAMS = PARAMS + RESUME_PARAMS   # every parameter the node declares
 STATE_SAVE_PERIOD_S = 1.0
 
 
@@ -137,7 +138,7 @@ class EstimatorNode(Node):
         except ValueError as err:
             raise ConfigError(f'SOC thresholds: {err}') from err
         self.battery_id = p['battery_id'] or self.get_namespace().strip('/') or 'battery'
-        self.resume = Resume(self, declare(self, RESUME_PARAMS), p['estimator'])
+        self.resume = Resume(self, {q.name: p[q.name] for q in RESUME_PARAMS}, p['estimator'])
         self.estimator_name = p['estimator']
         self.silence_timeout_s = p['silence_timeout_s']
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', INTERNAL_QOS)

@@ -28,7 +28,8 @@ from bhm_nodes.core.tracker import Sample
 from bhm_nodes.recordings.bags import BagReader
 from bhm_nodes.recordings.recording import (BATTERY_STATE, CURRENT_SIGNS, DEFAULT_TOPIC,
                                             TRUTH_TOPIC, Recording, RecordingError,
-                                            check_bag_topic, iter_csv, typestore)
+                                            check_bag_topic, iter_csv, iter_recording,
+                                            typestore)
 from bhm_nodes.recordings.flight_logs import detect_log_format, read_flight_log
 from bhm_nodes.ros import conversions as conv
 from bhm_nodes.ros.common import ConfigError, Param, declare, node_arguments
@@ -189,10 +190,11 @@ class SensorReplay(Node):
         # Fail at start-up, with the reason, on a file that cannot be read at all, or whose
         # order or current sign is wrong.
         next(iter(self.items()), None)
-        check_recording(self.log or read_recording(self.path, topic=self.p['topic'],
-                                                   current_sign=self.p['current_sign']),
-                        sign_option="parameter 'current_sign'",
-                        current_sign=self.p['current_sign'])
+        first = self.log or next(iter_recording(self.path, topic=self.p['topic'],
+                                                current_sign=self.p['current_sign']), None)
+        if first is not None:   # judged on the first chunk, as bhm-evaluate does
+            check_recording(first, sign_option="parameter 'current_sign'",
+                            current_sign=self.p['current_sign'])
         self.state_pub = self.create_publisher(BatteryState, 'battery/state', REPLAY_QOS)
         self.truth_pub = self.create_publisher(BatteryState, 'truth/battery_state', REPLAY_QOS)
         self.clock_pub = (self.create_publisher(Clock, '/clock', 10)

@@ -130,10 +130,13 @@ def _solve(cell: PybammCell, experiment: Any, initial_soc: float,
 
         callbacks.append(StepDone())
     try:
-        return sim.solve(initial_soc=initial_soc, callbacks=callbacks or None)
+        solution = sim.solve(initial_soc=initial_soc, callbacks=callbacks or None)
     except cell.pybamm.SolverError as err:
         msg = f'PyBaMM could not simulate the experiment: {" ".join(str(err).split())}'
         raise SimulationError(msg) from err
+    if progress is not None:   # done: the last leg may have ended at the cut-off, unreported
+        progress(total, total)
+    return solution
 
 
 def run_experiment(cell: PybammCell, steps: list[Any], *, initial_soc: float = 1.0) -> Recording:

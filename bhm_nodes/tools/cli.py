@@ -90,8 +90,9 @@ def progress_bar(*, enabled: bool, total: float | None, desc: str, unit: str,
 
     out = sys.stderr if stream is None else stream
     shown = enabled and out.isatty()
+    # Every update drawn (few come: per leg, per fit round, per 1000 samples), the last too.
     return tqdm(total=total, desc=desc, unit=unit, file=out, disable=not shown, leave=False,
-                dynamic_ncols=True)
+                dynamic_ncols=True, miniters=1, mininterval=0.0)
 
 
 def run_cli(prog: str, parser: argparse.ArgumentParser,

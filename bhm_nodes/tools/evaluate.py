@@ -230,16 +230,6 @@ def _said(chunks: Iterable[Recording], seen: set[str]) -> Iterator[Recording]:
         yield chunk
 
 
-def _checked(chunks: Iterable[Recording], limits: InputLimits,
-             current_sign: str) -> Iterator[Recording]:
-    """The chunks, the first one checked for order, units and current sign (`check_recording`:
-    a `RecordingError` naming the option that fixes it)."""
-    for k, chunk in enumerate(chunks):
-        if k == 0:
-            check_recording(chunk, limits, current_sign=current_sign)
-        yield chunk
-
-
 def _pct(value: float | None, signed: bool = False) -> str:
     if value is None or not math.isfinite(value):
         return '-'
@@ -301,15 +291,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         battery = load_battery(args.battery or packaged_battery_file())
         seen: set[str] = set()
-        limits = InputLimits.of_battery(battery)
 
         def chunks() -> Iterator[Recording]:
-            """The recording read anew for each run, in chunks, its order, units and current
-            sign checked on the first chunk (up to CHUNK_ROWS samples)."""
-            return _checked(_said(iter_recording(
+            """The recording read anew for each run, in chunks."""
+            return _said(iter_recording(
                 args.flight, topic=args.topic, truth_topic=args.truth_topic,
-                current_sign=args.current_sign, instance=args.instance), seen),
-                limits, args.current_sign)
+                current_sign=args.current_sign, instance=args.instance), seen)
+        # Order, units and current sign judged on the first chunk, before anything is written.
+        first = next(chunks(), None)
+        if first is not None:
+            check_recording(first, InputLimits.of_battery(battery),
+                            current_sign=args.current_sign)
         plan = load_flight_plan(args.flight_plan) if args.flight_plan else None
         base = EvaluationConfig(
             tracker=TrackerConfig(estimator=args.estimator, initial_soc=args.initial_soc),

@@ -116,7 +116,8 @@ def test_replay_of_a_corrupt_bag(ros_env: dict[str, str], tmp_path: Path, damage
     result = run_node('sensor_replay', ros_env, f'file:={mcap}', 'rate:=0.0')
     assert result.returncode == 1, result.stderr
     (line,) = fatal_lines(result)
-    assert 'cannot read bag' in line
+    # A bag cut inside its only chunk has no complete record left to recover (recordings.bags).
+    assert 'cannot read bag' in line or 'no complete record' in line
 
 
 @pytest.mark.parametrize('executable, param, message', [

@@ -79,7 +79,7 @@ def test_replay_estimator_prognoser_on_the_sample_bag(graph: Graph, probe: Probe
     assert methods == {'unscented', 'voltage_sim_mean_power', 'soc_slope_ema'}
     assert expected - 2 <= len(eods) <= expected + 2
     final = [m for m in eods if m.method == 'voltage_sim_mean_power'][-1]
-    assert final.horizon_reached and final.n_simulations == 3
+    assert final.horizon_reached and final.n_simulations == 5   # the 2n+1 state points (Thevenin)
     assert final.rul_lower_s <= final.rul_mean_s <= final.rul_upper_s
     t_end = recording.time_s[-1]
     assert abs(final.eod_mean_s - t_end) < 300.0

@@ -23,7 +23,7 @@ from catkin_pkg.packages import find_packages
 REPO = Path(__file__).resolve().parents[2]
 VENV_INDEX = Path(sys.prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages'
 # Keys of rosdep/python.yaml in ros/rosdistro, read there (each has debian and ubuntu rules).
-# Not there: rosbags, pymavlink, pyulog, foxglove-sdk; python3-numba only for Debian and Ubuntu
+# Not there: rosbags, mcap, pymavlink, pyulog, foxglove-sdk; python3-numba only for Debian and Ubuntu
 # bionic/focal (no noble): those are in rosdep/bhm_nodes.yaml.
 ROSDEP_PYTHON_KEYS = {'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib',
                       'python3-tqdm', 'python3-pytest', 'python3-pytest-timeout'}
@@ -34,7 +34,7 @@ IMPORT_KEYS = {
     'diagnostic_msgs': 'diagnostic_msgs', 'rosgraph_msgs': 'rosgraph_msgs',
     'bhm_msgs': 'bhm_msgs', 'numpy': 'python3-numpy', 'scipy': 'python3-scipy',
     'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm',
-    'numba': 'python3-numba-pip', 'rosbags': 'python3-rosbags-pip',
+    'numba': 'python3-numba-pip', 'rosbags': 'python3-rosbags-pip', 'mcap': 'python3-mcap-pip',
     'pymavlink': 'python3-pymavlink-pip', 'pyulog': 'python3-pyulog-pip',
     'foxglove': 'python3-foxglove-sdk-pip',
 }
