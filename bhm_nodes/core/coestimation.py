@@ -19,7 +19,7 @@ import numpy as np
 from bhm_nodes.core.battery import FilterTuning
 from bhm_nodes.core.estimators import ExtendedKalmanFilter, StepResult
 from bhm_nodes.core.ffrls import Ffrls, FfrlsConfig, FfrlsResult
-from bhm_nodes.models import BatteryModel, rc_kernels, tables
+from bhm_nodes.models import BatteryModel, rc_kernels
 
 
 def _branches(model: BatteryModel) -> int:
@@ -63,12 +63,7 @@ class FfrlsKalmanFilter(ExtendedKalmanFilter):
 
     def _identifier(self, dt_s: float) -> Ffrls:
         if self._ffrls is None:
-            s = float(self.x[0])
-            p = self._nominal
-            k = int(p[4])
-            values = [float(tables.value(p, rc_kernels.HEADER,
-                                         rc_kernels.HEADER + k * (which + 1), k, s))
-                      for which in range(3)]
+            values = rc_kernels.branch_values(self._nominal, float(self.x[0]))
             self._ffrls = Ffrls(FfrlsConfig(
                 sample_time_s=dt_s, initial_r0_ohm=values[0], initial_rp_ohm=values[1],
                 initial_cp_f=values[2], forgetting=self.forgetting,

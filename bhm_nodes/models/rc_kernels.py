@@ -138,7 +138,11 @@ def retune(nominal, out, s, r0_ohm, r_ohm, c_f):
         msg = f'expected r0 and {n} resistances and capacitances, got {len(targets)} values'
         raise ValueError(msg)
     out[:] = nominal
-    for which, target in enumerate(targets):
+    for which, (target, base) in enumerate(zip(targets, branch_values(nominal, s))):
         start = HEADER + k * (which + 1)
-        base = float(tables.value(nominal, HEADER, start, k, s))
         out[start:start + k] = nominal[start:start + k] * (float(target) / base)
+
+
+def branch_values(p, s):
+    """`[r0, r_1..r_N, c_1..c_N]` at SOC `s`, as floats (the tables `retune` scales)."""
+    return [float(_param(p, which, s)) for which in range(2 * int(p[1]) + 1)]
